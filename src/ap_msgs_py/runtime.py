@@ -1,0 +1,319 @@
+"""ROS 2 runtime helpers shared by every node, launcher and test.
+
+This is the only module of ``ap_msgs_py`` that imports rclpy. It keeps discovery on this host,
+selects Fast DDS with the shipped shared-memory profile, builds the QoS profiles, turns a
+frozen config dataclass into declared ROS parameters, and runs nodes with clean shutdown.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import inspect
+import os
+import signal
+import sys
+import textwrap
+import threading
+import time
+import typing
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from importlib import resources
+from typing import Any, TypeVar
+
+import rclpy
+from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.context import Context
+from rclpy.executors import Executor, ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+__all__ = [
+    "ConfigError",
+    "configure_environment",
+    "declare_config",
+    "fastdds_profile_path",
+    "field_docs",
+    "ns_to_stamp",
+    "parameters_from_dict",
+    "qos",
+    "run_nodes",
+    "spin_until",
+    "stamp_to_ns",
+]
+
+T = TypeVar("T")
+
+_PROFILE = "fastdds_shm.xml"
+
+
+class ConfigError(ValueError):
+    """A node's parameters do not form a valid configuration."""
+
+
+def fastdds_profile_path() -> str:
+    """Path of the shipped Fast DDS profile with a 16 MB shared-memory segment."""
+    return str(resources.files("ap_msgs_py") / "profiles" / _PROFILE)
+
+
+def configure_environment(
+    domain_id: int | None = None, *, shared_memory: bool = True, localhost: bool = True
+) -> dict[str, str]:
+    """Set the environment every process of this project runs ROS 2 with.
+
+    Must be called before ``rclpy.init`` (the middleware reads these at start-up). Child
+    processes started afterwards inherit the variables.
+
+    Args:
+        domain_id: ``ROS_DOMAIN_ID`` to use; None keeps the current one (default 0).
+        shared_memory: select the shipped Fast DDS profile (16 MB shared-memory segment).
+        localhost: keep discovery on this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).
+
+    Returns:
+        The variables that were set.
+    """
+    env = {"RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"}
+    if localhost:
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    if domain_id is not None:
+        if not 0 <= int(domain_id) <= 232:
+            raise ConfigError(f"ROS_DOMAIN_ID must be in 0..232, got {domain_id}")
+        env["ROS_DOMAIN_ID"] = str(int(domain_id))
+    if shared_memory:
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = fastdds_profile_path()
+    else:
+        os.environ.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
+    os.environ.update(env)
+    return env
+
+
+def qos(kind: str, depth: int | None = None) -> QoSProfile:
+    """QoS profile by kind.
+
+    Kinds: ``sensor`` (reliable, keep last 10: observations must not be lost, they are the
+    mapper's training data), ``reliable`` (keep last 10), ``latched`` (reliable,
+    transient-local, keep last 1: late joiners get the last message, e.g. ground truth,
+    occupancy), ``best_effort`` (keep last 5, for viewers).
+    """
+    table = {
+        "sensor": (ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, 10),
+        "reliable": (ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, 10),
+        "latched": (ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL, 1),
+        "best_effort": (ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE, 5),
+    }
+    if kind not in table:
+        raise ConfigError(f"unknown QoS kind {kind!r}; expected one of {sorted(table)}")
+    reliability, durability, default_depth = table[kind]
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=default_depth if depth is None else depth,
+        reliability=reliability,
+        durability=durability,
+    )
+
+
+def stamp_to_ns(stamp: Time) -> int:
+    """builtin_interfaces/Time -> integer nanoseconds (also the id of a request)."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_stamp(ns: int) -> Time:
+    """Integer nanoseconds -> builtin_interfaces/Time."""
+    ns = int(ns)
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def spin_until(
+    executor: Executor, predicate: Callable[[], bool], timeout_s: float, step_s: float = 0.01
+) -> bool:
+    """Spin ``executor`` in bounded steps until ``predicate()`` is true or time runs out.
+
+    Returns:
+        Whether the predicate became true within ``timeout_s`` seconds.
+    """
+    deadline = time.monotonic() + timeout_s
+    while True:
+        if predicate():
+            return True
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            return bool(predicate())
+        executor.spin_once(timeout_sec=min(step_s, remaining))
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """Docstrings written under each field of a dataclass (``x: int = 1`` then ``\"\"\"...\"\"\"``)."""
+    docs: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        if not dataclasses.is_dataclass(klass):
+            continue
+        try:
+            source = textwrap.dedent(inspect.getsource(klass))
+        except (OSError, TypeError):
+            continue
+        body = ast.parse(source).body[0]
+        if not isinstance(body, ast.ClassDef):
+            continue
+        stmts = body.body
+        for stmt, nxt in zip(stmts, stmts[1:], strict=False):
+            if (
+                isinstance(stmt, ast.AnnAssign)
+                and isinstance(stmt.target, ast.Name)
+                and isinstance(nxt, ast.Expr)
+                and isinstance(nxt.value, ast.Constant)
+                and isinstance(nxt.value.value, str)
+            ):
+                docs[stmt.target.id] = " ".join(nxt.value.value.split())
+    return docs
+
+
+def _coerce(value: Any, hint: Any, name: str) -> Any:
+    """Convert a ROS parameter value to the dataclass field's declared type."""
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+        if value is None or value == "" and type(None) in args:
+            return None
+        hint = next(a for a in args if a is not type(None))
+        origin, args = typing.get_origin(hint), typing.get_args(hint)
+    try:
+        if hint is bool:
+            if isinstance(value, str):
+                if value.lower() in ("true", "1", "yes"):
+                    return True
+                if value.lower() in ("false", "0", "no"):
+                    return False
+                raise ValueError(value)
+            return bool(value)
+        if hint is int:
+            if isinstance(value, float) and not value.is_integer():
+                raise ValueError(value)
+            return int(value)
+        if hint is float:
+            return float(value)
+        if hint is str:
+            return str(value)
+        if origin is tuple:
+            elem = args[0] if args else Any
+            if elem is Any:
+                return tuple(value)
+            return tuple(_coerce(v, elem, name) for v in value)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(
+            f"parameter '{name}' expects {getattr(hint, '__name__', hint)}, got {value!r}"
+        ) from err
+    return value
+
+
+def _ros_default(value: Any) -> Any:
+    if isinstance(value, tuple):
+        return list(value)
+    return value
+
+
+def declare_config(
+    node: Node, cls: type[T], overrides: Mapping[str, Any] | None = None, prefix: str = ""
+) -> T:
+    """Declare every field of the frozen dataclass ``cls`` as a ROS parameter; build it once.
+
+    Each field becomes parameter ``prefix + name`` with the field's default and its docstring
+    as the description. Values given at start-up (``--ros-args --params-file``, or the node's
+    ``parameter_overrides``) win over the defaults; ``overrides`` win over both.
+
+    Raises:
+        ConfigError: a value has the wrong type, or the dataclass rejects the combination.
+    """
+    if not dataclasses.is_dataclass(cls):
+        raise ConfigError(f"{cls!r} is not a dataclass")
+    docs = field_docs(cls)
+    hints = typing.get_type_hints(cls)
+    values: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):
+        if f.default is not dataclasses.MISSING:
+            default = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            default = f.default_factory()
+        else:
+            raise ConfigError(f"config field {cls.__name__}.{f.name} needs a default")
+        name = prefix + f.name
+        descriptor = ParameterDescriptor(description=docs.get(f.name, ""), dynamic_typing=True)
+        ros_default = _ros_default(default)
+        if ros_default is None:
+            ros_default = ""
+        node.declare_parameter(name, ros_default, descriptor)
+        value = node.get_parameter(name).value
+        values[f.name] = _coerce(value, hints.get(f.name, Any), name)
+    if overrides:
+        unknown = set(overrides) - set(values)
+        if unknown:
+            raise ConfigError(f"unknown {cls.__name__} fields in overrides: {sorted(unknown)}")
+        values.update(overrides)
+    try:
+        return cls(**values)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"invalid {cls.__name__} for node '{node.get_name()}': {err}") from err
+
+
+def parameters_from_dict(values: Mapping[str, Any]) -> list[Parameter]:
+    """``{"width": 64}`` -> ``[Parameter("width", value=64)]`` for ``parameter_overrides``."""
+    return [Parameter(k, value=_ros_default(v)) for k, v in values.items()]
+
+
+def run_nodes(
+    factories: Sequence[Callable[[Context], Node]],
+    argv: Iterable[str] | None = None,
+    num_threads: int | None = None,
+) -> int:
+    """Init rclpy, build nodes, spin them in one MultiThreadedExecutor, shut down cleanly.
+
+    Used by each package's ``main()`` (one factory) and by the single-process launcher (all
+    three). SIGINT and SIGTERM end the spin; every node is destroyed and the context shut
+    down in ``finally``.
+
+    Args:
+        factories: callables ``context -> Node``.
+        argv: command line including ``--ros-args ...``; None reads ``sys.argv``.
+        num_threads: executor threads (None: rclpy's default).
+
+    Returns:
+        Process exit code: 0 on a clean stop, 1 if a node failed to start.
+    """
+    args = list(sys.argv if argv is None else argv)
+    context = Context()
+    rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+
+    def _on_signal(signum: int, _frame: Any) -> None:
+        stop.set()
+        context.try_shutdown()
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _on_signal)
+        signal.signal(signal.SIGINT, _on_signal)
+    nodes: list[Node] = []
+    executor = MultiThreadedExecutor(num_threads=num_threads, context=context)
+    code = 0
+    try:
+        for factory in factories:
+            nodes.append(factory(context))
+        for node in nodes:
+            executor.add_node(node)
+        while context.ok() and not stop.is_set():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        code = 1
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        for node in nodes:
+            close = getattr(node, "close", None)
+            if callable(close):
+                close()
+            node.destroy_node()
+        context.try_shutdown()
+    return code

@@ -1,0 +1,131 @@
+from __future__ import annotations
+
+import dataclasses
+import os
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+from ap_msgs_py import runtime
+
+
+@dataclasses.dataclass(frozen=True)
+class _Cfg:
+    width: int = 32
+    """Image width, pixels."""
+    rate: float = 2.0
+    """Camera rate, Hz."""
+    name: str = "x"
+    """A name."""
+    flag: bool = False
+    """A switch."""
+    bounds: tuple[float, ...] = (0.0, 1.0)
+    """Two numbers."""
+
+    def __post_init__(self) -> None:
+        if self.width <= 0:
+            raise ValueError(f"width must be > 0, got {self.width}")
+
+
+def test_field_docs_reads_docstrings_under_fields() -> None:
+    docs = runtime.field_docs(_Cfg)
+    assert docs["width"] == "Image width, pixels."
+    assert docs["bounds"] == "Two numbers."
+
+
+def test_configure_environment_sets_localhost_profile_and_domain(monkeypatch) -> None:
+    for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTRTPS_DEFAULT_PROFILES_FILE"):
+        monkeypatch.delenv(k, raising=False)
+    env = runtime.configure_environment(domain_id=17)
+    assert os.environ["ROS_DOMAIN_ID"] == "17"
+    assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    profile = env["FASTRTPS_DEFAULT_PROFILES_FILE"]
+    assert os.path.isfile(profile)
+    assert "16777216" in open(profile).read()
+    with pytest.raises(runtime.ConfigError, match="ROS_DOMAIN_ID"):
+        runtime.configure_environment(domain_id=999)
+
+
+def test_stamp_round_trip() -> None:
+    ns = 1_234_567_890_123
+    assert runtime.stamp_to_ns(runtime.ns_to_stamp(ns)) == ns
+
+
+def test_qos_kinds() -> None:
+    from rclpy.qos import DurabilityPolicy
+
+    assert runtime.qos("latched").durability == DurabilityPolicy.TRANSIENT_LOCAL
+    with pytest.raises(runtime.ConfigError, match="unknown QoS kind"):
+        runtime.qos("nope")
+
+
+def test_declare_config_defaults_overrides_and_validation(ros_ctx) -> None:
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    context, _ = ros_ctx
+    node = rclpy.create_node(
+        "cfg_test",
+        context=context,
+        parameter_overrides=[Parameter("width", value=64), Parameter("rate", value=5)],
+    )
+    try:
+        cfg = runtime.declare_config(node, _Cfg)
+        assert cfg.width == 64 and cfg.rate == 5.0 and isinstance(cfg.rate, float)
+        assert cfg.bounds == (0.0, 1.0)
+        desc = node.describe_parameter("width")
+        assert desc.description == "Image width, pixels."
+    finally:
+        node.destroy_node()
+    bad = rclpy.create_node(
+        "cfg_bad", context=context, parameter_overrides=[Parameter("width", value=-1)]
+    )
+    try:
+        with pytest.raises(runtime.ConfigError, match="width must be > 0"):
+            runtime.declare_config(bad, _Cfg)
+    finally:
+        bad.destroy_node()
+    wrong = rclpy.create_node(
+        "cfg_wrong", context=context, parameter_overrides=[Parameter("width", value="abc")]
+    )
+    try:
+        with pytest.raises(runtime.ConfigError, match="parameter 'width' expects int"):
+            runtime.declare_config(wrong, _Cfg)
+    finally:
+        wrong.destroy_node()
+
+
+def test_spin_until_times_out_and_succeeds(ros_ctx) -> None:
+    _, executor = ros_ctx
+    t0 = time.monotonic()
+    assert runtime.spin_until(executor, lambda: False, 0.2) is False
+    assert time.monotonic() - t0 >= 0.19
+    assert runtime.spin_until(executor, lambda: True, 5.0) is True
+
+
+def test_run_nodes_stops_cleanly_on_sigint(ros_env, tmp_path) -> None:
+    script = tmp_path / "n.py"
+    script.write_text(
+        textwrap.dedent(
+            """
+            import sys, rclpy
+            from ap_msgs_py.runtime import run_nodes
+            def make(ctx):
+                n = rclpy.create_node("sig_test", context=ctx)
+                print("up", flush=True)
+                return n
+            sys.exit(run_nodes([make], sys.argv))
+            """
+        )
+    )
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "up"
+        proc.send_signal(2)
+        assert proc.wait(timeout=15) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
