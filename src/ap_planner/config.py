@@ -1,0 +1,420 @@
+"""Frozen configuration dataclasses of the planner (core pieces and the node's flat config).
+
+Every field has a docstring under it; ``ap_msgs_py.runtime.declare_config`` turns the fields of
+:class:`PlannerConfig` into ROS parameters. The core configs are built from it with
+:meth:`PlannerConfig.grid`, :meth:`PlannerConfig.timing`, ... so that one flat parameter set
+drives every piece.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .errors import PlannerError
+
+__all__ = [
+    "BaselineConfig",
+    "GridConfig",
+    "InformationConfig",
+    "MinSnapConfig",
+    "PlannerConfig",
+    "QuadrotorParams",
+    "SamplingConfig",
+    "TimingConfig",
+    "YawConfig",
+]
+
+PLANNERS = ("pi", "frontier", "frequency")
+
+
+def _positive(owner: str, **values: float) -> None:
+    for name, value in values.items():
+        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+            raise PlannerError(f"{owner}.{name} must be a finite number > 0, got {value!r}")
+
+
+def _non_negative(owner: str, **values: float) -> None:
+    for name, value in values.items():
+        if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+            raise PlannerError(f"{owner}.{name} must be a finite number >= 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class GridConfig:
+    """How the occupancy slice becomes a traversability mask."""
+
+    dilation_radius: float = 0.0
+    """Obstacle inflation radius in metres; 0 means ``dilation_cells`` cells instead."""
+    dilation_cells: int = 1
+    """Obstacle inflation in cells, used when ``dilation_radius`` is 0 (default: one cell)."""
+    allow_corner_cutting: bool = False
+    """Allow a diagonal step between two blocked orthogonal neighbours (default: no)."""
+
+    def __post_init__(self) -> None:
+        _non_negative("GridConfig", dilation_radius=self.dilation_radius)
+        if int(self.dilation_cells) != self.dilation_cells or self.dilation_cells < 0:
+            raise PlannerError(
+                f"GridConfig.dilation_cells must be an integer >= 0, got {self.dilation_cells!r}"
+            )
+
+    def radius_cells(self, resolution: float) -> float:
+        """Inflation radius in cells for a grid of ``resolution`` metres."""
+        if self.dilation_radius > 0:
+            return self.dilation_radius / resolution
+        return float(self.dilation_cells)
+
+
+@dataclass(frozen=True)
+class TimingConfig:
+    """Trapezoidal speed profile along the path, and the limits the trajectory must keep."""
+
+    cruise_speed: float = 0.5
+    """Cruise speed, m/s."""
+    acceleration: float = 1.0
+    """Speed-up ramp, m/s^2."""
+    deceleration: float = 1.0
+    """Slow-down ramp (a positive number), m/s^2."""
+    yaw_rate: float = 1.0
+    """Cruise yaw rate of the goal spin, rad/s."""
+    yaw_acceleration: float = 1.0
+    """Yaw ramp of the goal spin, rad/s^2."""
+    min_segment_time: float = 0.05
+    """Shortest allowed segment duration, s (very short segments ruin the conditioning)."""
+    respect_limits: bool = True
+    """Stretch the min-snap solution in time until its peak speed and acceleration (and yaw
+    rate) are within the limits above (uniform time scaling keeps it min-snap optimal)."""
+
+    def __post_init__(self) -> None:
+        _positive(
+            "TimingConfig",
+            cruise_speed=self.cruise_speed,
+            acceleration=self.acceleration,
+            deceleration=self.deceleration,
+            yaw_rate=self.yaw_rate,
+            yaw_acceleration=self.yaw_acceleration,
+            min_segment_time=self.min_segment_time,
+        )
+
+
+@dataclass(frozen=True)
+class MinSnapConfig:
+    """The OSQP solve of the minimum-snap QP."""
+
+    eps_abs: float = 1e-6
+    """OSQP absolute tolerance of the first solve (polishing then makes it exact)."""
+    eps_rel: float = 1e-6
+    """OSQP relative tolerance of the first solve."""
+    retry_eps: float = 1e-10
+    """Tolerance of the warm-started second solve, run when the first one is inaccurate."""
+    max_iter: int = 20000
+    """OSQP iteration limit."""
+    constraint_tol: float = 1e-7
+    """Largest accepted constraint residual (physical units: m, m/s, ... rad, rad/s, ...);
+    a solve above it raises :class:`PlannerError`."""
+    polish: bool = True
+    """Run OSQP's solution polishing (an exact KKT solve on the active set)."""
+
+    def __post_init__(self) -> None:
+        _positive(
+            "MinSnapConfig",
+            eps_abs=self.eps_abs,
+            eps_rel=self.eps_rel,
+            retry_eps=self.retry_eps,
+            constraint_tol=self.constraint_tol,
+        )
+        if int(self.max_iter) != self.max_iter or self.max_iter < 1:
+            raise PlannerError(f"MinSnapConfig.max_iter must be an int >= 1, got {self.max_iter}")
+
+
+@dataclass(frozen=True)
+class YawConfig:
+    """The ballerina yaw profile."""
+
+    turns_along_path: float = 1.0
+    """Full turns (2 pi each) the yaw makes along the path."""
+    turns_at_goal: float = 1.0
+    """Full turns of the spin in place at the goal (0: no spin)."""
+    direction: int = 1
+    """+1 counter-clockwise (positive yaw), -1 clockwise."""
+    spin_segments: int = 4
+    """Yaw-only segments the goal spin is split into."""
+
+    def __post_init__(self) -> None:
+        _non_negative(
+            "YawConfig", turns_along_path=self.turns_along_path, turns_at_goal=self.turns_at_goal
+        )
+        if self.direction not in (1, -1):
+            raise PlannerError(f"YawConfig.direction must be +1 or -1, got {self.direction!r}")
+        if int(self.spin_segments) != self.spin_segments or self.spin_segments < 1:
+            raise PlannerError(
+                f"YawConfig.spin_segments must be an int >= 1, got {self.spin_segments!r}"
+            )
+
+
+@dataclass(frozen=True)
+class QuadrotorParams:
+    """Rigid-body parameters for differential flatness (defaults: rotorpy's Crazyflie 2.0)."""
+
+    mass: float = 0.03
+    """Mass, kg."""
+    ixx: float = 1.43e-5
+    """Inertia about body x, kg m^2."""
+    iyy: float = 1.43e-5
+    """Inertia about body y, kg m^2."""
+    izz: float = 2.89e-5
+    """Inertia about body z, kg m^2."""
+    gravity: float = 9.81
+    """Gravitational acceleration, m/s^2."""
+    max_thrust: float = 0.575
+    """Largest collective thrust, N (rotorpy Crazyflie: 4 k_eta omega_max^2 =
+    4 * 2.3e-8 * 2500^2)."""
+    min_thrust: float = 0.0
+    """Smallest collective thrust, N."""
+
+    def __post_init__(self) -> None:
+        _positive(
+            "QuadrotorParams",
+            mass=self.mass,
+            ixx=self.ixx,
+            iyy=self.iyy,
+            izz=self.izz,
+            gravity=self.gravity,
+            max_thrust=self.max_thrust,
+        )
+        _non_negative("QuadrotorParams", min_thrust=self.min_thrust)
+        if self.max_thrust <= self.mass * self.gravity:
+            raise PlannerError(
+                f"QuadrotorParams.max_thrust {self.max_thrust} N cannot hover a "
+                f"{self.mass} kg body (needs > {self.mass * self.gravity:.4f} N)"
+            )
+
+
+@dataclass(frozen=True)
+class InformationConfig:
+    """How per-view entropies become one score per candidate, and when to stop."""
+
+    w_rgb: float = 1.0
+    """Weight of the colour predictive information."""
+    w_depth: float = 1.0
+    """Weight of the depth predictive information."""
+    w_semantic: float = 3.0
+    """Weight of the semantic predictive information."""
+    w_occupancy: float = 2.0
+    """Weight of the occupancy (ray termination) predictive information."""
+    aggregate: str = "mean"
+    """Per-trajectory aggregation over its views: ``mean`` (default) or ``sum``."""
+    threshold: float = 0.15
+    """Termination threshold on the best candidate's score, nats."""
+    patience: int = 5
+    """Consecutive iterations below ``threshold`` that end the exploration."""
+
+    def __post_init__(self) -> None:
+        _non_negative(
+            "InformationConfig",
+            w_rgb=self.w_rgb,
+            w_depth=self.w_depth,
+            w_semantic=self.w_semantic,
+            w_occupancy=self.w_occupancy,
+            threshold=self.threshold,
+        )
+        if self.aggregate not in ("mean", "sum"):
+            raise PlannerError(
+                f"InformationConfig.aggregate must be 'mean' or 'sum', got {self.aggregate!r}"
+            )
+        if int(self.patience) != self.patience or self.patience < 1:
+            raise PlannerError(f"InformationConfig.patience must be >= 1, got {self.patience!r}")
+
+    @property
+    def weights(self) -> tuple[float, float, float, float]:
+        """Weights in modality order (rgb, depth, semantic, occupancy)."""
+        return (self.w_rgb, self.w_depth, self.w_semantic, self.w_occupancy)
+
+
+@dataclass(frozen=True)
+class SamplingConfig:
+    """Candidate goals and the views sampled along each candidate."""
+
+    n_candidates: int = 20
+    """Number of candidate goals (and trajectories) per iteration."""
+    n_views: int = 20
+    """Views sampled along each trajectory, the goal spin included."""
+    flight_height: float = 1.5
+    """Flight height, m (z of every waypoint but the start)."""
+    min_goal_distance: float = 0.0
+    """Goals closer than this to the start (straight line, m) are not sampled."""
+
+    def __post_init__(self) -> None:
+        for name in ("n_candidates", "n_views"):
+            value = getattr(self, name)
+            if int(value) != value or value < 1:
+                raise PlannerError(f"SamplingConfig.{name} must be an int >= 1, got {value!r}")
+        _non_negative("SamplingConfig", min_goal_distance=self.min_goal_distance)
+        if not math.isfinite(self.flight_height):
+            raise PlannerError(
+                f"SamplingConfig.flight_height must be finite, got {self.flight_height}"
+            )
+
+
+@dataclass(frozen=True)
+class BaselineConfig:
+    """The frontier and frequency baselines."""
+
+    band: float = 0.25
+    """Half height of the band around flight height whose depth pixels are ray cast, m."""
+    max_range: float = 4.0
+    """Depth beyond this (or +inf) marks free space only up to this range, m."""
+    min_frontier_cells: int = 2
+    """Smallest frontier cluster kept, cells."""
+    visited_radius: float = 0.5
+    """A frontier goal within this distance of an earlier goal counts as visited, m."""
+    beta: float = 1.0
+    """Inverse temperature of the frequency baseline's goal distribution."""
+    occupied_ratio: float = 0.2
+    """A cell is occupied when hits >= max(1, ratio * (hits + passes))."""
+
+    def __post_init__(self) -> None:
+        _positive("BaselineConfig", band=self.band, max_range=self.max_range)
+        _non_negative(
+            "BaselineConfig",
+            visited_radius=self.visited_radius,
+            beta=self.beta,
+            occupied_ratio=self.occupied_ratio,
+        )
+        if int(self.min_frontier_cells) != self.min_frontier_cells or self.min_frontier_cells < 1:
+            raise PlannerError(
+                f"BaselineConfig.min_frontier_cells must be an int >= 1, "
+                f"got {self.min_frontier_cells!r}"
+            )
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Flat parameter set of the ``ap_planner`` node (every field is a ROS parameter)."""
+
+    planner: str = "pi"
+    """Strategy: ``pi`` (predictive information), ``frontier`` or ``frequency``."""
+    n_candidates: int = 20
+    """Candidate goals per iteration (pi)."""
+    n_views: int = 20
+    """Views sampled along each candidate, goal spin included (pi)."""
+    w_rgb: float = 1.0
+    """Weight of the colour predictive information."""
+    w_depth: float = 1.0
+    """Weight of the depth predictive information."""
+    w_semantic: float = 3.0
+    """Weight of the semantic predictive information."""
+    w_occupancy: float = 2.0
+    """Weight of the occupancy predictive information."""
+    aggregate: str = "mean"
+    """Aggregation of the views of one trajectory: ``mean`` or ``sum``."""
+    threshold: float = 0.15
+    """Termination threshold on the best candidate's score, nats (pi)."""
+    patience: int = 5
+    """Consecutive low iterations that terminate (pi)."""
+    flight_height: float = 1.5
+    """Flight height, m."""
+    min_goal_distance: float = 0.0
+    """Goals closer than this to the start are not sampled, m."""
+    cruise_speed: float = 0.5
+    """Cruise speed, m/s."""
+    acceleration: float = 1.0
+    """Speed-up ramp, m/s^2."""
+    deceleration: float = 1.0
+    """Slow-down ramp, m/s^2."""
+    yaw_rate: float = 1.0
+    """Yaw rate of the goal spin, rad/s."""
+    yaw_acceleration: float = 1.0
+    """Yaw ramp of the goal spin, rad/s^2."""
+    turns_along_path: float = 1.0
+    """Ballerina yaw: full turns along the path."""
+    turns_at_goal: float = 1.0
+    """Ballerina yaw: full turns in place at the goal."""
+    dilation_radius: float = 0.0
+    """Obstacle inflation, m; 0 = ``dilation_cells``."""
+    dilation_cells: int = 1
+    """Obstacle inflation in cells when ``dilation_radius`` is 0."""
+    wait_train_steps: int = 0
+    """Mapper train steps since its last frame before planning (0 = don't wait)."""
+    render_timeout_s: float = 10.0
+    """Time to wait for a render reply, s."""
+    render_retries: int = 2
+    """Re-sends of a render request that timed out, before falling back."""
+    seed: int = 0
+    """Seed of the planner's random generator."""
+    max_iterations: int = 0
+    """Stop after this many iterations (0 = no limit)."""
+    beta: float = 1.0
+    """Frequency baseline inverse temperature."""
+    band: float = 0.25
+    """Baselines: half height of the ray-cast depth band around flight height, m."""
+    max_range: float = 4.0
+    """Baselines: range limit of the depth ray casting, m."""
+    sample_rate: float = 50.0
+    """Rate at which the published trajectory is sampled, Hz."""
+    tick_period_s: float = 0.1
+    """Period of the node's state-machine timer, s."""
+
+    def __post_init__(self) -> None:
+        if self.planner not in PLANNERS:
+            raise PlannerError(f"planner must be one of {PLANNERS}, got {self.planner!r}")
+        _positive(
+            "PlannerConfig",
+            render_timeout_s=self.render_timeout_s,
+            sample_rate=self.sample_rate,
+            tick_period_s=self.tick_period_s,
+        )
+        for name in ("wait_train_steps", "render_retries", "max_iterations"):
+            value = getattr(self, name)
+            if int(value) != value or value < 0:
+                raise PlannerError(f"PlannerConfig.{name} must be an int >= 0, got {value!r}")
+        # Build every core config once so that invalid values fail here.
+        self.grid()
+        self.timing()
+        self.yaw()
+        self.information()
+        self.sampling()
+        self.baseline()
+
+    def grid(self) -> GridConfig:
+        """The grid part."""
+        return GridConfig(dilation_radius=self.dilation_radius, dilation_cells=self.dilation_cells)
+
+    def timing(self) -> TimingConfig:
+        """The time-allocation part."""
+        return TimingConfig(
+            cruise_speed=self.cruise_speed,
+            acceleration=self.acceleration,
+            deceleration=self.deceleration,
+            yaw_rate=self.yaw_rate,
+            yaw_acceleration=self.yaw_acceleration,
+        )
+
+    def yaw(self) -> YawConfig:
+        """The ballerina-yaw part."""
+        return YawConfig(turns_along_path=self.turns_along_path, turns_at_goal=self.turns_at_goal)
+
+    def information(self) -> InformationConfig:
+        """The scoring and termination part."""
+        return InformationConfig(
+            w_rgb=self.w_rgb,
+            w_depth=self.w_depth,
+            w_semantic=self.w_semantic,
+            w_occupancy=self.w_occupancy,
+            aggregate=self.aggregate,
+            threshold=self.threshold,
+            patience=self.patience,
+        )
+
+    def sampling(self) -> SamplingConfig:
+        """The candidate-sampling part."""
+        return SamplingConfig(
+            n_candidates=self.n_candidates,
+            n_views=self.n_views,
+            flight_height=self.flight_height,
+            min_goal_distance=self.min_goal_distance,
+        )
+
+    def baseline(self) -> BaselineConfig:
+        """The baselines part."""
+        return BaselineConfig(band=self.band, max_range=self.max_range, beta=self.beta)

@@ -1,0 +1,164 @@
+"""Predictive information of candidate trajectories, and the termination rule.
+
+Per view and modality ``m`` the mapper reports the marginal entropy of the ensemble's
+mixture prediction and the mean entropy of the members' predictions (the conditional one);
+their difference ``I_m = marginal_m - conditional_m`` is the mutual information between the
+future observation and the ensemble member, i.e. the predictive information of that view.
+Modalities are combined with weights (paper: 1, 1, 3, 2 for rgb, depth, semantic,
+occupancy), and a trajectory's score is the **mean** over its views (default) or the sum.
+The mean keeps the threshold in nats per view, independent of how many views are sampled;
+the choice between candidates is the same either way (every candidate has M views).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+
+from .config import InformationConfig
+from .errors import PlannerError
+
+__all__ = [
+    "MODALITIES",
+    "CandidateScores",
+    "Termination",
+    "ViewEntropies",
+    "bernoulli_entropy",
+    "categorical_entropy",
+    "gaussian_entropy",
+    "predictive_information",
+    "score_candidates",
+]
+
+MODALITIES = ("rgb", "depth", "semantic", "occupancy")
+_LOG_2PI_E = float(np.log(2.0 * np.pi * np.e))
+
+
+class ViewEntropies(NamedTuple):
+    """Per-view entropies in modality order (rgb, depth, semantic, occupancy), nats."""
+
+    marginal: npt.NDArray[np.float64]
+    """(K, 4) entropy of the ensemble's mixture prediction."""
+    conditional: npt.NDArray[np.float64]
+    """(K, 4) mean over members of each member's entropy."""
+
+    @classmethod
+    def from_structured(cls, arr: np.ndarray) -> ViewEntropies:
+        """From the render-info cloud's structured array.
+
+        The fields are ``<modality>_marginal`` and ``<modality>_conditional`` (see
+        docs/INTERFACES.md).
+
+        Raises:
+            PlannerError: a field is missing.
+        """
+        names = arr.dtype.names or ()
+        try:
+            marg = np.stack([arr[f"{m}_marginal"] for m in MODALITIES], axis=-1)
+            cond = np.stack([arr[f"{m}_conditional"] for m in MODALITIES], axis=-1)
+        except (KeyError, ValueError) as err:
+            raise PlannerError(
+                f"render info lacks entropy fields: has {names}, expected "
+                f"{[f'{m}_{k}' for m in MODALITIES for k in ('marginal', 'conditional')]}"
+            ) from err
+        return cls(marg.astype(np.float64), cond.astype(np.float64))
+
+
+def predictive_information(entropies: ViewEntropies) -> npt.NDArray[np.float64]:
+    """(K, 4) ``I_m = marginal_m - conditional_m`` per view and modality, nats.
+
+    Raises:
+        PlannerError: shapes disagree or values are not finite.
+    """
+    marg = np.asarray(entropies.marginal, dtype=np.float64)
+    cond = np.asarray(entropies.conditional, dtype=np.float64)
+    if marg.shape != cond.shape or marg.ndim != 2 or marg.shape[1] != len(MODALITIES):
+        raise PlannerError(
+            f"entropies must be two (K, 4) arrays, got {marg.shape} and {cond.shape}"
+        )
+    if not (np.all(np.isfinite(marg)) and np.all(np.isfinite(cond))):
+        raise PlannerError("entropies contain nan or inf")
+    return marg - cond
+
+
+class CandidateScores(NamedTuple):
+    """Scores of N candidates with M views each."""
+
+    per_view: npt.NDArray[np.float64]
+    """(N, M, 4) predictive information per view and modality, nats."""
+    per_modality: npt.NDArray[np.float64]
+    """(N, 4) aggregated over each candidate's views (unweighted), nats."""
+    total: npt.NDArray[np.float64]
+    """(N,) weighted sum of ``per_modality``, nats."""
+    best: int
+    """Index of the highest ``total``."""
+
+
+def score_candidates(
+    entropies: ViewEntropies, n_candidates: int, config: InformationConfig | None = None
+) -> CandidateScores:
+    """Score candidates from the entropies of their views, candidate-major order.
+
+    Args:
+        entropies: (N * M, 4) arrays, views of candidate 0 first.
+        n_candidates: N.
+        config: weights and aggregation.
+
+    Raises:
+        PlannerError: the number of views is not a multiple of N.
+    """
+    config = config or InformationConfig()
+    info = predictive_information(entropies)
+    if n_candidates < 1 or len(info) % n_candidates or len(info) == 0:
+        raise PlannerError(
+            f"{len(info)} view entropies do not split into {n_candidates} candidates"
+        )
+    per_view = info.reshape(n_candidates, -1, len(MODALITIES))
+    agg = per_view.mean(axis=1) if config.aggregate == "mean" else per_view.sum(axis=1)
+    total = agg @ np.asarray(config.weights, dtype=np.float64)
+    return CandidateScores(per_view, agg, total, int(np.argmax(total)))
+
+
+@dataclass
+class Termination:
+    """Stop when the best score stays below ``threshold`` for ``patience`` iterations in a row."""
+
+    threshold: float = 0.15
+    """Score below which an iteration counts as low, nats."""
+    patience: int = 5
+    """Consecutive low iterations that terminate."""
+    low_count: int = field(default=0, init=False)
+    """Current run of low iterations."""
+    terminated: bool = field(default=False, init=False)
+    """Whether the rule has fired (it stays fired)."""
+
+    def __post_init__(self) -> None:
+        if self.patience < 1:
+            raise PlannerError(f"termination patience must be >= 1, got {self.patience}")
+
+    def update(self, best: float) -> bool:
+        """Record one iteration's best score; returns whether exploration has terminated."""
+        if not self.terminated:
+            self.low_count = self.low_count + 1 if best < self.threshold else 0
+            self.terminated = self.low_count >= self.patience
+        return self.terminated
+
+
+def gaussian_entropy(variance: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """Differential entropy of a Gaussian of ``variance``, nats."""
+    return 0.5 * (_LOG_2PI_E + np.log(np.asarray(variance, dtype=np.float64)))
+
+
+def categorical_entropy(probs: npt.ArrayLike, axis: int = -1) -> npt.NDArray[np.float64]:
+    """Entropy of categorical distributions along ``axis``, nats."""
+    p = np.clip(np.asarray(probs, dtype=np.float64), 1e-12, 1.0)
+    return -(p * np.log(p)).sum(axis=axis)
+
+
+def bernoulli_entropy(p: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """Entropy of Bernoulli variables with success probability ``p``, nats."""
+    p = np.clip(np.asarray(p, dtype=np.float64), 1e-12, 1 - 1e-12)
+    return -(p * np.log(p) + (1 - p) * np.log(1 - p))

@@ -1,0 +1,441 @@
+"""One predictive-information planning iteration, as small pure pieces.
+
+``propose`` samples N goals uniformly over the known free cells reachable from the body,
+plans a path to each (Dijkstra + shortcut), allocates time (trapezoid), solves the min-snap
+trajectory with the ballerina yaw, and samples M camera poses along it (goal spin included).
+The entropies of those views come from outside (the ROS node asks the mapper; tests pass a
+fake): ``choose`` scores and picks, ``plan`` does both with a synchronous
+:class:`EntropySource`. Without any reachable goal the proposal is a spin in place, flagged
+with a warning, never an exception.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from .config import (
+    GridConfig,
+    InformationConfig,
+    MinSnapConfig,
+    PlannerConfig,
+    SamplingConfig,
+    TimingConfig,
+    YawConfig,
+)
+from .errors import PlannerError
+from .grid import GridLike, PlanningGrid, ShortestPaths, build_planning_grid, plan_path
+from .grid import shortest_paths as dijkstra_paths
+from .information import MODALITIES, Termination, ViewEntropies, score_candidates
+from .minsnap import Trajectory, solve_min_snap
+from .timing import segment_times
+from .yaw import ballerina_yaw
+
+__all__ = [
+    "Candidate",
+    "CandidateSet",
+    "EntropySource",
+    "IterationRecord",
+    "PIPlanner",
+    "TrajectoryBuilder",
+    "camera_poses",
+    "sample_views",
+]
+
+
+def camera_poses(position: npt.ArrayLike, yaw: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """(N, 4, 4) T_world_cam of a gimbal-levelled camera at the body, looking along the heading.
+
+    Optical frame: z forward = (cos yaw, sin yaw, 0), x right = (sin yaw, -cos yaw, 0),
+    y down = (0, 0, -1).
+
+    Args:
+        position: (N, 3) m.
+        yaw: (N,) rad.
+    """
+    p = np.asarray(position, dtype=np.float64).reshape(-1, 3)
+    y = np.asarray(yaw, dtype=np.float64).reshape(-1)
+    c, s = np.cos(y), np.sin(y)
+    T = np.zeros((len(y), 4, 4))
+    T[:, :3, 0] = np.stack([s, -c, np.zeros_like(y)], axis=-1)
+    T[:, 2, 1] = -1.0
+    T[:, :3, 2] = np.stack([c, s, np.zeros_like(y)], axis=-1)
+    T[:, :3, 3] = p
+    T[:, 3, 3] = 1.0
+    return T
+
+
+def sample_views(
+    trajectory: Trajectory, n_views: int
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """M camera poses at equal time steps along the trajectory, the last at its end.
+
+    Returns:
+        (M,) times (s) ``(k + 1) / M * duration`` and (M, 4, 4) T_world_cam.
+    """
+    t = (np.arange(1, n_views + 1) / n_views) * trajectory.duration
+    st = trajectory.sample(t)
+    return t, camera_poses(st.position, st.yaw)
+
+
+@dataclass(frozen=True)
+class TrajectoryBuilder:
+    """Waypoints -> time allocation -> min-snap with ballerina yaw (-> limit-respecting time)."""
+
+    timing: TimingConfig = field(default_factory=TimingConfig)
+    """Speed profile and limits."""
+    yaw: YawConfig = field(default_factory=YawConfig)
+    """Ballerina yaw."""
+    solver: MinSnapConfig = field(default_factory=MinSnapConfig)
+    """OSQP settings."""
+
+    def build(self, waypoints: npt.ArrayLike, yaw0: float) -> Trajectory:
+        """Trajectory through (L, 3) waypoints (L = 1: spin in place) starting at yaw0 (rad).
+
+        Raises:
+            PlannerError: the QP failed (see :func:`solve_min_snap`).
+        """
+        wp = np.asarray(waypoints, dtype=np.float64).reshape(-1, 3)
+        if len(wp) >= 2:
+            keep = np.concatenate([[True], np.linalg.norm(np.diff(wp, axis=0), axis=1) > 1e-6])
+            wp = wp[keep]
+        if len(wp) == 1:
+            plan = ballerina_yaw(np.empty(0), yaw0, self.yaw, self.timing)
+            if plan.n_spin == 0:
+                raise PlannerError("a spin in place needs turns_at_goal > 0")
+            return solve_min_snap(wp, None, plan.waypoints, plan.times, self.solver)
+        times = segment_times(wp, self.timing)
+        plan = ballerina_yaw(times, yaw0, self.yaw, self.timing)
+        traj = solve_min_snap(wp, times, plan.waypoints, plan.times, self.solver)
+        if self.timing.respect_limits:
+            traj = self._respect_limits(traj)
+        return traj
+
+    def _respect_limits(self, traj: Trajectory) -> Trajectory:
+        t = np.linspace(0.0, traj.path_duration, max(50, int(traj.path_duration * 100)))
+        st = traj.sample(t)
+        v = float(np.linalg.norm(st.velocity, axis=1).max())
+        a = float(np.linalg.norm(st.acceleration, axis=1).max())
+        a_lim = min(self.timing.acceleration, self.timing.deceleration)
+        k = max(1.0, v / self.timing.cruise_speed, math.sqrt(a / a_lim))
+        return traj.scaled(k * (1.0 + 1e-6)) if k > 1.0 else traj
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One candidate trajectory and the views it would give."""
+
+    goal: npt.NDArray[np.float64]
+    """(3,) goal position, m."""
+    waypoints: npt.NDArray[np.float64]
+    """(L, 3) shortcut path waypoints (start first), m."""
+    trajectory: Trajectory
+    """The min-snap trajectory (goal spin included)."""
+    view_times: npt.NDArray[np.float64]
+    """(M,) times of the views, s."""
+    views: npt.NDArray[np.float64]
+    """(M, 4, 4) T_world_cam of the views."""
+
+
+@dataclass(frozen=True)
+class CandidateSet:
+    """What one iteration proposes."""
+
+    candidates: tuple[Candidate, ...]
+    """The candidates (at least one)."""
+    start: npt.NDArray[np.float64]
+    """(3,) body position at planning time, m."""
+    start_yaw: float
+    """Body yaw at planning time, rad."""
+    spin_only: bool
+    """No free reachable goal: the only candidate spins in place."""
+    warning: str = ""
+    """Why candidates are missing (empty if none is)."""
+
+    def all_views(self) -> npt.NDArray[np.float64]:
+        """(N * M, 4, 4) every view, candidate-major."""
+        return np.concatenate([c.views for c in self.candidates], axis=0)
+
+
+@dataclass(frozen=True)
+class IterationRecord:
+    """Everything one planning iteration decided."""
+
+    iteration: int
+    """Iteration number, from 1."""
+    planner: str
+    """``pi``, ``frontier`` or ``frequency``."""
+    candidates: tuple[Candidate, ...]
+    """The candidates."""
+    scores: npt.NDArray[np.float64]
+    """(N, 4) aggregated predictive information per modality (rgb, depth, semantic,
+    occupancy), nats; nan where not scored (baselines, unscored fallback candidates)."""
+    totals: npt.NDArray[np.float64]
+    """(N,) the planner's score per candidate (pi: weighted information; frontier: minus the
+    path length; frequency: the goal's probability); nan where not scored."""
+    chosen: int
+    """Index of the chosen candidate."""
+    best_pi: float
+    """``totals[chosen]`` for pi (nan for the baselines and unscored fallbacks)."""
+    low_count: int
+    """Consecutive low iterations after this one."""
+    terminated: bool
+    """Whether the termination rule has fired."""
+    spin_only: bool = False
+    """The plan is a spin in place (nothing free and reachable)."""
+    fallback: bool = False
+    """The choice is a fallback (render replies missing)."""
+    warning: str = ""
+    """Human-readable warning, empty when all went to plan."""
+
+    @property
+    def chosen_candidate(self) -> Candidate:
+        """The chosen candidate."""
+        return self.candidates[self.chosen]
+
+    @property
+    def trajectory(self) -> Trajectory:
+        """The chosen trajectory."""
+        return self.candidates[self.chosen].trajectory
+
+    def modality_scores(self) -> dict[str, float]:
+        """Chosen candidate's information per modality name (for diagnostics)."""
+        return {m: float(v) for m, v in zip(MODALITIES, self.scores[self.chosen], strict=True)}
+
+
+class EntropySource(Protocol):
+    """Synchronous source of per-view entropies (the node uses the asynchronous path)."""
+
+    def __call__(self, T_world_cam: npt.NDArray[np.float64]) -> ViewEntropies:
+        """(K, 4, 4) camera poses -> entropies of the K views."""
+        ...
+
+
+def reachable_goal_cells(
+    grid: PlanningGrid, paths: ShortestPaths, start_xy: npt.ArrayLike, min_distance: float = 0.0
+) -> npt.NDArray[np.int64]:
+    """(G, 2) traversable cells reachable from the start.
+
+    The start cell and cells nearer than ``min_distance`` (straight line, m) are excluded.
+    """
+    mask = grid.traversable & paths.reachable
+    mask[paths.start_cell] = False
+    cells = np.argwhere(mask)
+    if min_distance > 0 and len(cells):
+        xy = grid.cell_to_world(cells)
+        far = np.linalg.norm(xy - np.asarray(start_xy, dtype=np.float64)[:2], axis=1)
+        cells = cells[far >= min_distance]
+    return cells
+
+
+def candidate_to_goal(
+    builder: TrajectoryBuilder,
+    grid: PlanningGrid,
+    paths: ShortestPaths,
+    start: npt.NDArray[np.float64],
+    yaw0: float,
+    goal_cell: tuple[int, int],
+    flight_height: float,
+    n_views: int,
+) -> Candidate:
+    """Path, trajectory and views to one goal cell.
+
+    Raises:
+        PlannerError: unreachable goal or failed min-snap solve.
+    """
+    path = plan_path(grid, paths, start[:2], goal_cell)
+    wp = np.empty((len(path.waypoints), 3))
+    wp[:, :2] = path.waypoints
+    wp[:, 2] = flight_height
+    wp[0, 2] = start[2]
+    traj = builder.build(wp, yaw0)
+    t, views = sample_views(traj, n_views)
+    return Candidate(wp[-1].copy(), wp, traj, t, views)
+
+
+def spin_candidate(
+    builder: TrajectoryBuilder, start: npt.NDArray[np.float64], yaw0: float, n_views: int
+) -> Candidate:
+    """A spin in place at the start."""
+    wp = np.asarray(start, dtype=np.float64).reshape(1, 3)
+    traj = builder.build(wp, yaw0)
+    t, views = sample_views(traj, n_views)
+    return Candidate(wp[0].copy(), wp, traj, t, views)
+
+
+class PIPlanner:
+    """Predictive-information planner: propose candidates, score their views, choose, stop."""
+
+    def __init__(self, config: PlannerConfig | None = None, seed: int | None = None) -> None:
+        """Build from the flat config; ``seed`` overrides ``config.seed``."""
+        config = config or PlannerConfig()
+        self.config = config
+        self.grid_config: GridConfig = config.grid()
+        self.sampling: SamplingConfig = config.sampling()
+        self.information: InformationConfig = config.information()
+        self.builder = TrajectoryBuilder(config.timing(), config.yaw(), MinSnapConfig())
+        self.rng = np.random.default_rng(config.seed if seed is None else seed)
+        self.termination = Termination(self.information.threshold, self.information.patience)
+        self.iteration = 0
+        self.history: list[IterationRecord] = []
+
+    def propose(self, grid_map: GridLike, start: npt.ArrayLike, yaw0: float) -> CandidateSet:
+        """Sample goals and build a candidate trajectory with views for each.
+
+        Args:
+            grid_map: occupancy slice at flight height.
+            start: (3,) body position, m.
+            yaw0: body yaw, rad.
+
+        Returns:
+            The candidates; a single spin in place with ``spin_only`` and a warning when no
+            known free cell is reachable (or every solve failed).
+        """
+        start = np.asarray(start, dtype=np.float64).reshape(3)
+        grid = build_planning_grid(grid_map, self.grid_config)
+        n, m = self.sampling.n_candidates, self.sampling.n_views
+        try:
+            paths = dijkstra_paths(grid, start[:2], snap_radius=self._snap_radius(grid))
+            cells = reachable_goal_cells(grid, paths, start, self.sampling.min_goal_distance)
+        except PlannerError as err:
+            return self._spin_set(start, yaw0, f"no path from the body: {err}")
+        if len(cells) == 0:
+            return self._spin_set(start, yaw0, "no known free cell reachable from the body")
+        picks = self.rng.choice(len(cells), size=min(n, len(cells)), replace=False)
+        candidates, errors = [], []
+        for idx in picks:
+            try:
+                candidates.append(
+                    candidate_to_goal(
+                        self.builder,
+                        grid,
+                        paths,
+                        start,
+                        yaw0,
+                        (int(cells[idx, 0]), int(cells[idx, 1])),
+                        self.sampling.flight_height,
+                        m,
+                    )
+                )
+            except PlannerError as err:
+                errors.append(str(err))
+        if not candidates:
+            return self._spin_set(start, yaw0, f"every candidate failed: {errors[0]}")
+        warning = f"{len(errors)} candidate(s) failed: {errors[0]}" if errors else ""
+        return CandidateSet(tuple(candidates), start, float(yaw0), False, warning)
+
+    def choose(self, proposal: CandidateSet, entropies: ViewEntropies) -> IterationRecord:
+        """Score every candidate from its views' entropies, pick the best, update termination.
+
+        Args:
+            proposal: from :meth:`propose`.
+            entropies: (N * M, 4) entropies of ``proposal.all_views()``, in order.
+        """
+        scores = score_candidates(entropies, len(proposal.candidates), self.information)
+        best = float(scores.total[scores.best])
+        terminated = self.termination.update(best)
+        return self._record(
+            proposal,
+            scores.per_modality,
+            scores.total,
+            scores.best,
+            best,
+            proposal.warning,
+            fallback=False,
+            terminated=terminated,
+        )
+
+    def fallback(
+        self, proposal: CandidateSet, partial: Sequence[ViewEntropies], reason: str
+    ) -> IterationRecord:
+        """Choose without all replies.
+
+        Picks the best of the first ``len(partial)`` candidates, or a random one when none
+        was scored. Termination is left as it was (neither counted nor reset: the
+        iteration's best is unknown).
+        """
+        n = len(proposal.candidates)
+        per_mod = np.full((n, len(MODALITIES)), np.nan)
+        totals = np.full(n, np.nan)
+        if partial:
+            k = len(partial)
+            ent = ViewEntropies(
+                np.concatenate([p.marginal for p in partial]),
+                np.concatenate([p.conditional for p in partial]),
+            )
+            sc = score_candidates(ent, k, self.information)
+            per_mod[:k] = sc.per_modality
+            totals[:k] = sc.total
+            chosen = sc.best
+            best = float(sc.total[sc.best])
+            why = f"{reason}; chose the best of {k} scored candidate(s)"
+        else:
+            chosen = int(self.rng.integers(n))
+            best = float("nan")
+            why = f"{reason}; chose a random candidate"
+        return self._record(
+            proposal,
+            per_mod,
+            totals,
+            chosen,
+            best,
+            why,
+            fallback=True,
+            terminated=self.termination.terminated,
+        )
+
+    def plan(
+        self, grid_map: GridLike, start: npt.ArrayLike, yaw0: float, source: EntropySource
+    ) -> IterationRecord:
+        """One whole iteration with a synchronous entropy source."""
+        proposal = self.propose(grid_map, start, yaw0)
+        if proposal.spin_only:
+            return self.spin_record(proposal)
+        return self.choose(proposal, source(proposal.all_views()))
+
+    def spin_record(self, proposal: CandidateSet) -> IterationRecord:
+        """Record of a spin-in-place iteration (no scoring; termination unchanged)."""
+        n = len(proposal.candidates)
+        return self._record(
+            proposal,
+            np.full((n, len(MODALITIES)), np.nan),
+            np.full(n, np.nan),
+            0,
+            float("nan"),
+            proposal.warning,
+            fallback=False,
+            terminated=self.termination.terminated,
+        )
+
+    def _record(
+        self, proposal, per_mod, totals, chosen, best, warning, *, fallback, terminated
+    ) -> IterationRecord:
+        self.iteration += 1
+        rec = IterationRecord(
+            iteration=self.iteration,
+            planner="pi",
+            candidates=proposal.candidates,
+            scores=per_mod,
+            totals=totals,
+            chosen=int(chosen),
+            best_pi=best,
+            low_count=self.termination.low_count,
+            terminated=terminated,
+            spin_only=proposal.spin_only,
+            fallback=fallback,
+            warning=warning,
+        )
+        self.history.append(rec)
+        return rec
+
+    def _spin_set(self, start, yaw0: float, warning: str) -> CandidateSet:
+        cand = spin_candidate(self.builder, start, yaw0, self.sampling.n_views)
+        return CandidateSet((cand,), start, float(yaw0), True, f"spinning in place: {warning}")
+
+    def _snap_radius(self, grid: PlanningGrid) -> float:
+        return (self.grid_config.radius_cells(grid.resolution) + 2.0) * grid.resolution
