@@ -10,7 +10,6 @@ from __future__ import annotations
 import ast
 import dataclasses
 import inspect
-import os
 import signal
 import sys
 import textwrap
@@ -18,7 +17,6 @@ import threading
 import time
 import typing
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from importlib import resources
 from typing import Any, TypeVar
 
 import rclpy
@@ -30,6 +28,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+
+from ap_msgs_py.environment import ConfigError, configure_environment, fastdds_profile_path
 
 __all__ = [
     "ConfigError",
@@ -46,49 +46,6 @@ __all__ = [
 ]
 
 T = TypeVar("T")
-
-_PROFILE = "fastdds_shm.xml"
-
-
-class ConfigError(ValueError):
-    """A node's parameters do not form a valid configuration."""
-
-
-def fastdds_profile_path() -> str:
-    """Path of the shipped Fast DDS profile with a 16 MB shared-memory segment."""
-    return str(resources.files("ap_msgs_py") / "profiles" / _PROFILE)
-
-
-def configure_environment(
-    domain_id: int | None = None, *, shared_memory: bool = True, localhost: bool = True
-) -> dict[str, str]:
-    """Set the environment every process of this project runs ROS 2 with.
-
-    Must be called before ``rclpy.init`` (the middleware reads these at start-up). Child
-    processes started afterwards inherit the variables.
-
-    Args:
-        domain_id: ``ROS_DOMAIN_ID`` to use; None keeps the current one (default 0).
-        shared_memory: select the shipped Fast DDS profile (16 MB shared-memory segment).
-        localhost: keep discovery on this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``).
-
-    Returns:
-        The variables that were set.
-    """
-    env = {"RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"}
-    if localhost:
-        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    if domain_id is not None:
-        if not 0 <= int(domain_id) <= 232:
-            raise ConfigError(f"ROS_DOMAIN_ID must be in 0..232, got {domain_id}")
-        env["ROS_DOMAIN_ID"] = str(int(domain_id))
-    if shared_memory:
-        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = fastdds_profile_path()
-    else:
-        os.environ.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
-    os.environ.update(env)
-    return env
-
 
 def qos(kind: str, depth: int | None = None) -> QoSProfile:
     """QoS profile by kind.
@@ -145,7 +102,7 @@ def spin_until(
 
 
 def field_docs(cls: type) -> dict[str, str]:
-    """Docstrings written under each field of a dataclass (``x: int = 1`` then ``\"\"\"...\"\"\"``)."""
+    """Docstrings written under each field of a dataclass (a string right after the field)."""
     docs: dict[str, str] = {}
     for klass in reversed(cls.__mro__):
         if not dataclasses.is_dataclass(klass):

@@ -1,0 +1,251 @@
+"""Run one active-perception exploration: sim, mapper and planner, recorded and evaluated.
+
+Usage::
+
+    python -m launch_scripts.explore --profile default --scene 0 --planner pi --out runs/x
+
+Starts the three nodes as separate processes (``--single-process`` composes them in one
+executor), with parameters from a YAML profile; records every topic into an MCAP rosbag2;
+prints one line per planning iteration; stops when the planner terminates (or the distance or
+wall-time budget runs out); lets the mapper train its final pass and save a checkpoint; then
+evaluates against the scene's ground truth and writes the run directory (see README).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+__all__ = ["RunSettings", "load_profile", "main", "node_parameters"]
+
+PROFILES_DIR = Path(__file__).resolve().parent / "profiles"
+NODES = ("ap_sim", "ap_mapper", "ap_planner")
+PLANNERS = ("pi", "frontier", "frequency")
+
+
+class LaunchError(RuntimeError):
+    """The run could not be set up or a node failed; the message says which and why."""
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """The ``run:`` section of a profile: what the launcher itself does."""
+
+    final_train_steps: int = 200
+    """Mapper steps to wait for after termination before the checkpoint (final training)."""
+    max_wall_s: float = 600.0
+    """Stop the exploration after this many seconds of wall time."""
+    distance_budget_m: float = 0.0
+    """Stop once the quadrotor flew this far (metres); 0 = no budget."""
+    max_iterations: int = 60
+    """Stop after this many planning iterations."""
+    startup_timeout_s: float = 60.0
+    """Fail if the nodes have not all published diagnostics within this time."""
+    eval_width: int = 128
+    """Width of the ground-truth test views for reconstruction metrics, pixels."""
+    eval_height: int = 96
+    """Height of the test views, pixels."""
+    eval_views_per_room: int = 4
+    """Test viewpoints per room (the paper uses four)."""
+    mesh_resolution: float = 0.05
+    """Marching-cubes grid spacing of the final NeRF mesh, metres (0 = no mesh)."""
+    object_voxel_size: float = 0.1
+    """Voxel size of the observed-frame semantic map used to localize objects, metres."""
+    match_radius_m: float = 0.5
+    """A detection matches a ground-truth object of its class within this distance."""
+    record: bool = True
+    """Record every topic into an MCAP rosbag2 in the run directory."""
+
+    def __post_init__(self) -> None:
+        if self.final_train_steps < 0 or self.max_iterations < 1:
+            raise LaunchError("run.final_train_steps must be >= 0 and max_iterations >= 1")
+        if self.max_wall_s <= 0 or self.distance_budget_m < 0:
+            raise LaunchError("run.max_wall_s must be > 0 and distance_budget_m >= 0")
+        if self.eval_width < 8 or self.eval_height < 8:
+            raise LaunchError("run.eval_width/eval_height must be >= 8 pixels")
+
+
+def load_profile(name: str) -> dict[str, dict[str, Any]]:
+    """Read a profile by name (``tiny``, ``default``, ``paper``) or by YAML path.
+
+    Returns:
+        Sections ``sim``, ``mapper``, ``planner`` (node parameters) and ``run``.
+    """
+    path = Path(name)
+    if not path.suffix:
+        path = PROFILES_DIR / f"{name}.yaml"
+    if not path.is_file():
+        known = sorted(p.stem for p in PROFILES_DIR.glob("*.yaml"))
+        raise LaunchError(f"profile '{name}' not found (known profiles: {known}, or a .yaml path)")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as err:
+        raise LaunchError(f"profile {path} is not valid YAML: {err}") from err
+    unknown = set(data) - {"sim", "mapper", "planner", "run"}
+    if unknown:
+        raise LaunchError(
+            f"profile {path} has unknown sections {sorted(unknown)}; "
+            "expected sim, mapper, planner, run"
+        )
+    return {k: dict(data.get(k) or {}) for k in ("sim", "mapper", "planner", "run")}
+
+
+def node_parameters(
+    profile: dict[str, dict[str, Any]],
+    *,
+    scene_spec: str,
+    bounds: tuple[Sequence[float], Sequence[float]],
+    planner: str,
+    seed: int,
+    run_dir: Path,
+) -> dict[str, dict[str, Any]]:
+    """Parameters for each node: the profile's, plus what this run fixes (scene, seed, ...)."""
+    lo, hi = ([float(v) for v in b] for b in bounds)
+    sim = {**profile["sim"], "scene": str(scene_spec)}
+    mapper = {
+        **profile["mapper"],
+        "bounds_min": lo,
+        "bounds_max": hi,
+        "checkpoint_path": str(run_dir / "checkpoint.pt"),
+        "seed": int(seed),
+    }
+    plan = {**profile["planner"], "planner": planner, "seed": int(seed)}
+    return {"ap_sim": sim, "ap_mapper": mapper, "ap_planner": plan}
+
+
+def write_params_file(path: Path, params: dict[str, dict[str, Any]]) -> Path:
+    """Write ``--params-file`` YAML: ``{node: {ros__parameters: {...}}}``."""
+    path.write_text(
+        yaml.safe_dump({n: {"ros__parameters": p} for n, p in params.items()}, sort_keys=True)
+    )
+    return path
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m launch_scripts.explore", description=__doc__.split("\n\n")[0]
+    )
+    p.add_argument("--profile", default="default", help="tiny | default | paper | path.yaml")
+    p.add_argument(
+        "--scene", default="0", help="generator seed, or a scene directory/file (Replica, PLY)"
+    )
+    p.add_argument("--planner", choices=PLANNERS, default="pi")
+    p.add_argument("--seed", type=int, default=0, help="seed of the mapper and planner")
+    p.add_argument("--out", type=Path, default=None, help="run directory (default runs/<time>)")
+    p.add_argument("--single-process", action="store_true", help="all nodes in one executor")
+    p.add_argument("--distance-budget", type=float, default=None, help="metres; overrides run")
+    p.add_argument("--max-wall", type=float, default=None, help="seconds; overrides run")
+    p.add_argument("--max-iterations", type=int, default=None, help="overrides run")
+    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID for this run")
+    p.add_argument("--no-record", action="store_true", help="do not write the rosbag")
+    p.add_argument("--no-eval", action="store_true", help="skip the final evaluation")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    return p
+
+
+def _run_settings(profile: dict[str, dict[str, Any]], args: argparse.Namespace) -> RunSettings:
+    run = dict(profile["run"])
+    if args.distance_budget is not None:
+        run["distance_budget_m"] = args.distance_budget
+    if args.max_wall is not None:
+        run["max_wall_s"] = args.max_wall
+    if args.max_iterations is not None:
+        run["max_iterations"] = args.max_iterations
+    if args.no_record:
+        run["record"] = False
+    known = set(RunSettings.__dataclass_fields__)
+    unknown = set(run) - known
+    if unknown:
+        raise LaunchError(f"profile section run has unknown keys {sorted(unknown)}")
+    return RunSettings(**run)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit status (0 = the run completed and was evaluated)."""
+    args = _parser().parse_args(argv)
+    try:
+        return _explore(args)
+    except LaunchError as err:
+        print(f"explore: error: {err}", file=sys.stderr)
+        return 2
+
+
+def _explore(args: argparse.Namespace) -> int:
+    from ap_sim.loaders import load_scene
+
+    from ap_msgs_py.runtime import configure_environment
+    from ap_sim.errors import SimError
+    from launch_scripts.session import ExplorationSession
+
+    profile = load_profile(args.profile)
+    settings = _run_settings(profile, args)
+    run_dir = args.out or Path("runs") / time.strftime("%Y%m%d-%H%M%S")
+    run_dir = Path(run_dir)
+    if run_dir.exists() and any(run_dir.iterdir()):
+        raise LaunchError(f"run directory {run_dir} exists and is not empty; choose another --out")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        scene = load_scene(args.scene)
+    except SimError as err:
+        raise LaunchError(f"cannot load scene '{args.scene}': {err}") from err
+    domain = args.domain_id if args.domain_id is not None else 100 + os.getpid() % 100
+    configure_environment(domain_id=domain)
+    params = node_parameters(
+        profile,
+        scene_spec=args.scene,
+        bounds=(scene.bounds[0], scene.bounds[1]),
+        planner=args.planner,
+        seed=args.seed,
+        run_dir=run_dir.resolve(),
+    )
+    params_file = write_params_file(run_dir / "params.yaml", params)
+    (run_dir / "command.json").write_text(
+        json.dumps({"argv": sys.argv, "profile": args.profile, "run": vars(settings)}, indent=1)
+    )
+    session = ExplorationSession(
+        scene=scene,
+        run_dir=run_dir,
+        params=params,
+        params_file=params_file,
+        settings=settings,
+        single_process=args.single_process,
+        planner=args.planner,
+        progress=not args.quiet,
+    )
+    interrupted = threading.Event()
+
+    def _on_sigint(_signum: int, _frame: Any) -> None:
+        interrupted.set()
+
+    previous = signal.signal(signal.SIGINT, _on_sigint)
+    previous_term = signal.signal(signal.SIGTERM, _on_sigint)
+    try:
+        outcome = session.run(interrupted)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        signal.signal(signal.SIGTERM, previous_term)
+    if outcome.failed:
+        print(f"explore: error: {outcome.reason}", file=sys.stderr)
+        return 1
+    if interrupted.is_set():
+        print("explore: interrupted; nodes stopped", file=sys.stderr)
+        return 130
+    if not args.no_eval:
+        session.evaluate()
+    print(f"explore: run directory {run_dir}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

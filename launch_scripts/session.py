@@ -1,0 +1,326 @@
+"""One exploration run: nodes up, watched until done, final training, checkpoint, nodes down."""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+
+from launch_scripts.monitor import IterationEvent, RunMonitor
+from launch_scripts.supervisor import Supervisor
+
+__all__ = ["ExplorationSession", "Outcome"]
+
+_PACKAGES = {"ap_sim": "ap_sim", "ap_mapper": "ap_mapper", "ap_planner": "ap_planner"}
+
+
+@dataclass
+class Outcome:
+    """How the exploration phase ended."""
+
+    failed: bool = False
+    """A node died or never came up; ``reason`` names it."""
+    reason: str = ""
+    """Why the exploration stopped (termination rule, budget, failure, interrupt)."""
+    wall_s: float = 0.0
+    """Seconds from start to the checkpoint."""
+    checkpoint: Path | None = None
+    """The mapper's final checkpoint, if it was saved."""
+
+
+@dataclass
+class RunData:
+    """What the session collected for the evaluation."""
+
+    events: list[IterationEvent] = field(default_factory=list)
+    path: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    """(N, 4): t seconds, x, y, z metres of the flown path."""
+    monitor: RunMonitor | None = None
+
+
+class ExplorationSession:
+    """Runs the node graph for one exploration (see :func:`launch_scripts.explore.main`)."""
+
+    def __init__(
+        self,
+        *,
+        scene: Any,
+        run_dir: Path,
+        params: dict[str, dict[str, Any]],
+        params_file: Path,
+        settings: Any,
+        single_process: bool,
+        planner: str,
+        progress: bool = True,
+    ) -> None:
+        """Prepare a run; nothing starts until :meth:`run`."""
+        self.scene = scene
+        self.run_dir = Path(run_dir)
+        self.params = params
+        self.params_file = params_file
+        self.settings = settings
+        self.single_process = single_process
+        self.planner = planner
+        self.progress = progress
+        self.data = RunData()
+        self.outcome = Outcome()
+        self.ignore_classes = tuple(
+            i for i, n in enumerate(scene.class_names) if n in ("wall", "floor", "ceiling", "door")
+        )
+
+    # ------------------------------------------------------------------ progress
+    def _objects_found(self, monitor: RunMonitor) -> int:
+        from ap_sim.ground_truth import score_objects
+
+        dets = monitor.detections(self.ignore_classes)
+        score = score_objects(
+            [(d.class_id, d.centroid) for d in dets], self.scene, self.settings.match_radius_m
+        )
+        return len(score.found)
+
+    def _print_iteration(self, monitor: RunMonitor, event: IterationEvent) -> None:
+        found = self._objects_found(monitor)
+        event.planner["objects_found"] = str(found)
+        if not self.progress:
+            return
+        p = event.planner
+
+        def f(key: str) -> str:
+            try:
+                return f"{float(p[key]):.3f}"
+            except (KeyError, ValueError):
+                return "-"
+
+        print(
+            f"iter {event.iteration:3d} | dist {event.distance_m:6.1f} m | objects "
+            f"{found:2d}/{len(self.scene.objects)} | PI {f('best_pi')} (rgb {f('pi_rgb')} "
+            f"depth {f('pi_depth')} sem {f('pi_semantic')} occ {f('pi_occupancy')}) | steps "
+            f"{event.train_steps:6d} | {event.elapsed_s:6.1f} s",
+            flush=True,
+        )
+
+    # ------------------------------------------------------------------ run
+    def run(self, interrupted: threading.Event) -> Outcome:
+        """Start everything, watch until done, save the checkpoint, stop everything."""
+        context = Context()
+        rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+        executor = MultiThreadedExecutor(num_threads=2, context=context)
+        lo, hi = self.scene.bounds
+        monitor_box: list[RunMonitor] = []
+        monitor = RunMonitor(
+            bounds_min=lo,
+            bounds_max=hi,
+            n_classes=len(self.scene.class_names),
+            voxel_size=self.settings.object_voxel_size,
+            on_iteration=lambda ev: self._print_iteration(monitor_box[0], ev),
+            context=context,
+        )
+        monitor_box.append(monitor)
+        executor.add_node(monitor)
+        recorder = None
+        if self.settings.record:
+            from launch_scripts.recorder import RecorderNode
+
+            recorder = RecorderNode(out_dir=self.run_dir / "bag", context=context)
+            executor.add_node(recorder)
+        supervisor = Supervisor(log_dir=self.run_dir / "logs")
+        inproc: _InProcessNodes | None = None
+        spin_stop = threading.Event()
+
+        def _spin() -> None:
+            while context.ok() and not spin_stop.is_set():
+                executor.spin_once(timeout_sec=0.05)
+
+        spinner = threading.Thread(target=_spin, name="monitor-spin", daemon=True)
+        spinner.start()
+        t0 = time.monotonic()
+        try:
+            if self.single_process:
+                inproc = _InProcessNodes(self.params)
+                inproc.start()
+            else:
+                for node, package in _PACKAGES.items():
+                    supervisor.start(
+                        node,
+                        ["python", "-m", package, "--ros-args", "--params-file",
+                         str(self.params_file)],
+                    )
+            self._watch(monitor, supervisor, inproc, interrupted, t0)
+            if not self.outcome.failed and not interrupted.is_set():
+                self._finish(monitor, supervisor, inproc, interrupted)
+        finally:
+            self.outcome.wall_s = time.monotonic() - t0
+            codes = supervisor.stop_all()
+            if inproc is not None:
+                inproc.stop()
+            spin_stop.set()
+            spinner.join(timeout=5.0)
+            if recorder is not None:
+                stats = recorder.close()
+                (self.run_dir / "bag_stats.txt").write_text(str(stats) + "\n")
+            self.data.events = list(monitor.events)
+            self.data.path = np.asarray(monitor.path, dtype=np.float64).reshape(-1, 4)
+            self.data.monitor = monitor
+            executor.shutdown(timeout_sec=1.0)
+            for node in (monitor, recorder):
+                if node is not None:
+                    node.destroy_node()
+            context.try_shutdown()
+            if codes and self.progress:
+                print(f"nodes stopped: {codes}", flush=True)
+        return self.outcome
+
+    def _fail(self, reason: str) -> None:
+        self.outcome.failed = True
+        self.outcome.reason = reason
+
+    def _check_children(
+        self, supervisor: Supervisor, inproc: _InProcessNodes | None
+    ) -> bool:
+        dead = supervisor.poll()
+        if dead is not None:
+            tail = supervisor.log_tail(dead.name)
+            self._fail(dead.describe() + (f"\n--- last lines ---\n{tail}" if tail else ""))
+            return False
+        if inproc is not None and inproc.error is not None:
+            self._fail(f"in-process nodes failed: {inproc.error}")
+            return False
+        return True
+
+    def _watch(
+        self,
+        monitor: RunMonitor,
+        supervisor: Supervisor,
+        inproc: _InProcessNodes | None,
+        interrupted: threading.Event,
+        t0: float,
+    ) -> None:
+        s = self.settings
+        started = False
+        while not interrupted.is_set():
+            time.sleep(0.1)
+            if not self._check_children(supervisor, inproc):
+                return
+            elapsed = time.monotonic() - t0
+            if not started:
+                started = all(n in monitor.figures for n in _PACKAGES)
+                if not started and elapsed > s.startup_timeout_s:
+                    missing = [n for n in _PACKAGES if n not in monitor.figures]
+                    self._fail(
+                        f"nodes {missing} published no /diagnostics within "
+                        f"{s.startup_timeout_s:.0f} s"
+                    )
+                    return
+                continue
+            if monitor.text("ap_planner", "terminated") == "true":
+                self.outcome.reason = "planner terminated (predictive information stayed low)"
+                return
+            distance = monitor.figure("ap_sim", "distance_flown", 0.0)
+            if s.distance_budget_m > 0 and distance >= s.distance_budget_m:
+                self.outcome.reason = f"distance budget of {s.distance_budget_m:.1f} m reached"
+                return
+            if len(monitor.events) >= s.max_iterations:
+                self.outcome.reason = f"{s.max_iterations} iterations reached"
+                return
+            if elapsed > s.max_wall_s:
+                self.outcome.reason = f"wall-time budget of {s.max_wall_s:.0f} s reached"
+                return
+
+    def _finish(
+        self,
+        monitor: RunMonitor,
+        supervisor: Supervisor,
+        inproc: _InProcessNodes | None,
+        interrupted: threading.Event,
+    ) -> None:
+        if self.progress:
+            print(f"stopping: {self.outcome.reason}; final training", flush=True)
+        target = monitor.figure("ap_mapper", "train_steps", 0.0) + self.settings.final_train_steps
+        deadline = time.monotonic() + 60.0 + self.settings.final_train_steps * 0.5
+        while monitor.figure("ap_mapper", "train_steps", 0.0) < target:
+            if interrupted.is_set() or not self._check_children(supervisor, inproc):
+                return
+            if time.monotonic() > deadline:
+                print("warning: final training did not finish in time", flush=True)
+                break
+            time.sleep(0.1)
+        deadline = time.monotonic() + 30.0
+        future = None
+        while future is None and time.monotonic() < deadline:
+            future = monitor.request_checkpoint()
+            if future is None:
+                time.sleep(0.2)
+        while future is not None and not future.done() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        path = Path(self.params["ap_mapper"]["checkpoint_path"])
+        if future is not None and future.done() and future.result().success and path.exists():
+            self.outcome.checkpoint = path
+        else:
+            message = future.result().message if future is not None and future.done() else ""
+            print(f"warning: the mapper did not save its checkpoint {message}", flush=True)
+
+    # ------------------------------------------------------------------ evaluation
+    def evaluate(self) -> dict[str, Any]:
+        """Score the run against ground truth and write the run directory's report."""
+        from launch_scripts.evaluate import evaluate_session
+
+        return evaluate_session(self)
+
+
+class _InProcessNodes:
+    """The three nodes composed in one executor, on a thread of this process."""
+
+    def __init__(self, params: dict[str, dict[str, Any]]) -> None:
+        self.params = params
+        self.error: BaseException | None = None
+        self._thread: threading.Thread | None = None
+        self._context = Context()
+        self._stop = threading.Event()
+
+    def start(self) -> None:
+        from ap_mapper.node import MapperNode
+        from ap_planner.node import PlannerNode
+        from ap_sim.node import SimNode
+
+        from ap_msgs_py.runtime import parameters_from_dict
+
+        rclpy.init(context=self._context, signal_handler_options=SignalHandlerOptions.NO)
+        classes = {"ap_sim": SimNode, "ap_mapper": MapperNode, "ap_planner": PlannerNode}
+        nodes = [
+            cls(context=self._context, parameter_overrides=parameters_from_dict(self.params[n]))
+            for n, cls in classes.items()
+        ]
+        executor = MultiThreadedExecutor(num_threads=4, context=self._context)
+        for node in nodes:
+            executor.add_node(node)
+
+        def _spin() -> None:
+            try:
+                while self._context.ok() and not self._stop.is_set():
+                    executor.spin_once(timeout_sec=0.05)
+            except BaseException as err:  # noqa: BLE001 - reported to the watcher
+                self.error = err
+            finally:
+                executor.shutdown(timeout_sec=1.0)
+                for node in nodes:
+                    close = getattr(node, "close", None)
+                    if callable(close):
+                        close()
+                    node.destroy_node()
+
+        self._thread = threading.Thread(target=_spin, name="nodes", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=15.0)
+        self._context.try_shutdown()
