@@ -1,0 +1,131 @@
+"""A thin, thread-parallel wrapper around Embree (the ``embreex`` package).
+
+Embree's ``EmbreeScene.run`` releases the GIL while it traces, so rays split into row blocks
+and traced from a small thread pool scale with the number of cores.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from typing import NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+from embreex import mesh_construction, rtcore_scene
+
+from ap_sim.errors import SimError
+
+_MISS_T = 1.0e30
+"""Embree reports a miss as tfar = 1e37; anything above this threshold is a miss."""
+
+
+class Hits(NamedTuple):
+    """First hits of a batch of rays.
+
+    Attributes:
+        t: (N,) float32 ray parameter of the hit (distance in units of the direction's
+            length), +inf where nothing was hit.
+        face: (N,) int32 index of the hit triangle, -1 where nothing was hit.
+        u: (N,) float32 barycentric coordinate of vertex 1 (hit = (1-u-v) v0 + u v1 + v v2).
+        v: (N,) float32 barycentric coordinate of vertex 2.
+    """
+
+    t: npt.NDArray[np.float32]
+    face: npt.NDArray[np.int32]
+    u: npt.NDArray[np.float32]
+    v: npt.NDArray[np.float32]
+
+
+class Raycaster:
+    """First-hit ray queries against a static triangle mesh with Embree.
+
+    Args:
+        vertices: (V, 3) vertex positions, metres.
+        faces: (F, 3) vertex indices per triangle.
+        threads: number of threads the rays of one call are split across.
+    """
+
+    def __init__(
+        self,
+        vertices: npt.ArrayLike,
+        faces: npt.ArrayLike,
+        threads: int = 2,
+    ) -> None:
+        verts = np.ascontiguousarray(vertices, dtype=np.float32)
+        tris = np.ascontiguousarray(faces, dtype=np.int32)
+        if verts.ndim != 2 or verts.shape[1] != 3 or tris.ndim != 2 or tris.shape[1] != 3:
+            raise SimError(
+                f"raycaster expects vertices (V, 3) and faces (F, 3); got {verts.shape} and "
+                f"{tris.shape}"
+            )
+        if len(tris) == 0:
+            raise SimError("raycaster needs at least one triangle; the mesh has none")
+        if threads < 1:
+            raise SimError(f"raycaster threads must be >= 1; got {threads}")
+        self._scene = rtcore_scene.EmbreeScene(robust=True)
+        self._mesh = mesh_construction.TriangleMesh(self._scene, verts, tris)
+        self.threads = int(threads)
+        self._pool = ThreadPoolExecutor(max_workers=self.threads) if self.threads > 1 else None
+
+    def _run_block(
+        self, origins: np.ndarray, directions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        out = self._scene.run(origins, directions, output=True)
+        face = out["primID"]
+        t = out["tfar"]
+        t = np.where(face >= 0, t, np.float32(np.inf)).astype(np.float32, copy=False)
+        return t, face, out["u"], out["v"]
+
+    def intersect(self, origins: npt.ArrayLike, directions: npt.ArrayLike) -> Hits:
+        """Trace rays and return their first hits.
+
+        Args:
+            origins: (N, 3) or (3,) ray origins, metres (a single origin is shared).
+            directions: (N, 3) ray directions, not necessarily unit length.
+
+        Returns:
+            The first hit of each ray.
+        """
+        dirs = np.ascontiguousarray(directions, dtype=np.float32).reshape(-1, 3)
+        orig = np.asarray(origins, dtype=np.float32)
+        if orig.ndim == 1:
+            orig = np.broadcast_to(orig, dirs.shape)
+        orig = np.ascontiguousarray(orig.reshape(-1, 3))
+        if len(orig) != len(dirs):
+            raise SimError(
+                f"ray origins and directions must match; got {len(orig)} and {len(dirs)}"
+            )
+        n = len(dirs)
+        if n == 0:
+            empty = np.empty(0, np.float32)
+            return Hits(empty, np.empty(0, np.int32), empty, empty)
+        if self._pool is None or n < 4096:
+            return Hits(*self._run_block(orig, dirs))
+        edges = np.linspace(0, n, self.threads + 1).astype(int)
+        futures = [
+            self._pool.submit(self._run_block, orig[a:b], dirs[a:b])
+            for a, b in zip(edges[:-1], edges[1:], strict=True)
+        ]
+        parts = [f.result() for f in futures]
+        return Hits(*(np.concatenate([p[i] for p in parts]) for i in range(4)))
+
+    def map_blocks(self, fn, n_blocks: int) -> list:
+        """Run ``fn(block_index)`` for each block on the raycaster's thread pool.
+
+        Args:
+            fn: callable taking a block index and returning anything.
+            n_blocks: number of blocks.
+
+        Returns:
+            The results in block order.
+        """
+        if self._pool is None or n_blocks == 1:
+            return [fn(i) for i in range(n_blocks)]
+        return list(self._pool.map(fn, range(n_blocks)))
+
+    def close(self) -> None:
+        """Shut the thread pool down (the raycaster stays usable single-threaded)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+            self.threads = 1
