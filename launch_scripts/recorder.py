@@ -50,6 +50,8 @@ from rosbags.interfaces import (
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 from rosbags.typesys import Stores, get_typestore
 
+from ap_msgs_py.topics import TOPICS
+
 __all__ = [
     "DEFAULT_TOPICS",
     "BagRecorder",
@@ -77,29 +79,8 @@ class TopicSpec(NamedTuple):
     """Full message type, e.g. ``sensor_msgs/msg/Image``."""
 
 
-DEFAULT_TOPICS: tuple[TopicSpec, ...] = (
-    TopicSpec("/camera/color/image_raw", "sensor_msgs/msg/Image"),
-    TopicSpec("/camera/depth/image_raw", "sensor_msgs/msg/Image"),
-    TopicSpec("/camera/semantic/image_raw", "sensor_msgs/msg/Image"),
-    TopicSpec("/camera/camera_info", "sensor_msgs/msg/CameraInfo"),
-    TopicSpec("/camera/pose", "geometry_msgs/msg/PoseStamped"),
-    TopicSpec("/sim/odometry", "nav_msgs/msg/Odometry"),
-    TopicSpec("/sim/trajectory_status", "action_msgs/msg/GoalStatus"),
-    TopicSpec("/sim/ground_truth/objects", "visualization_msgs/msg/MarkerArray"),
-    TopicSpec("/planner/trajectory", "trajectory_msgs/msg/MultiDOFJointTrajectory"),
-    TopicSpec("/planner/path", "nav_msgs/msg/Path"),
-    TopicSpec("/planner/candidates", "visualization_msgs/msg/MarkerArray"),
-    TopicSpec("/mapper/render/views", "geometry_msgs/msg/PoseArray"),
-    TopicSpec("/mapper/render/info", "sensor_msgs/msg/PointCloud2"),
-    TopicSpec("/mapper/render/image_request", "geometry_msgs/msg/PoseStamped"),
-    TopicSpec("/mapper/render/image/color", "sensor_msgs/msg/Image"),
-    TopicSpec("/mapper/render/image/depth", "sensor_msgs/msg/Image"),
-    TopicSpec("/mapper/render/image/semantic", "sensor_msgs/msg/Image"),
-    TopicSpec("/mapper/render/image/uncertainty", "sensor_msgs/msg/Image"),
-    TopicSpec("/mapper/occupancy", "nav_msgs/msg/OccupancyGrid"),
-    TopicSpec("/mapper/voxels", "sensor_msgs/msg/PointCloud2"),
-    TopicSpec("/mapper/objects", "visualization_msgs/msg/MarkerArray"),
-    TopicSpec("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray"),
+DEFAULT_TOPICS: tuple[TopicSpec, ...] = tuple(
+    TopicSpec(spec.name, spec.msg_type) for spec in TOPICS.values() if "/msg/" in spec.msg_type
 )
 """Every topic of docs/INTERFACES.md (services are not recorded)."""
 
