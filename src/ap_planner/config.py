@@ -76,14 +76,16 @@ class TimingConfig:
     deceleration: float = 1.0
     """Slow-down ramp (a positive number), m/s^2."""
     yaw_rate: float = 1.0
-    """Cruise yaw rate of the goal spin, rad/s."""
+    """Yaw rate limit, rad/s: the cruise rate of the goal spin's profile, and (with
+    ``respect_limits``) a limit along the whole trajectory."""
     yaw_acceleration: float = 1.0
-    """Yaw ramp of the goal spin, rad/s^2."""
+    """Yaw acceleration limit, rad/s^2 (the spin profile's ramp)."""
     min_segment_time: float = 0.05
     """Shortest allowed segment duration, s (very short segments ruin the conditioning)."""
     respect_limits: bool = True
-    """Stretch the min-snap solution in time until its peak speed and acceleration (and yaw
-    rate) are within the limits above (uniform time scaling keeps it min-snap optimal)."""
+    """Stretch the min-snap solution uniformly in time until its peak speed, acceleration,
+    yaw rate and yaw acceleration are within the limits above (uniform time scaling keeps it
+    min-snap optimal for the scaled times)."""
 
     def __post_init__(self) -> None:
         _positive(
@@ -101,14 +103,13 @@ class TimingConfig:
 class MinSnapConfig:
     """The OSQP solve of the minimum-snap QP."""
 
-    eps_abs: float = 1e-6
-    """OSQP absolute tolerance of the first solve (polishing then makes it exact)."""
-    eps_rel: float = 1e-6
-    """OSQP relative tolerance of the first solve."""
-    retry_eps: float = 1e-10
-    """Tolerance of the warm-started second solve, run when the first one is inaccurate."""
-    max_iter: int = 20000
-    """OSQP iteration limit."""
+    eps: tuple[float, ...] = (1e-4, 1e-3, 1e-6)
+    """OSQP ``eps_abs`` = ``eps_rel`` of successive attempts. Every attempt is polished (an
+    exact KKT solve on the active set, which for this equality-constrained QP is exact when
+    it succeeds); the first attempt whose constraint residual is within ``constraint_tol`` is
+    kept. Moderate tolerances let ADMM stop early enough for polishing to take over."""
+    max_iter: int = 4000
+    """OSQP iteration limit per attempt."""
     constraint_tol: float = 1e-7
     """Largest accepted constraint residual (physical units: m, m/s, ... rad, rad/s, ...);
     a solve above it raises :class:`PlannerError`."""
@@ -116,13 +117,9 @@ class MinSnapConfig:
     """Run OSQP's solution polishing (an exact KKT solve on the active set)."""
 
     def __post_init__(self) -> None:
-        _positive(
-            "MinSnapConfig",
-            eps_abs=self.eps_abs,
-            eps_rel=self.eps_rel,
-            retry_eps=self.retry_eps,
-            constraint_tol=self.constraint_tol,
-        )
+        _positive("MinSnapConfig", constraint_tol=self.constraint_tol)
+        if not self.eps or not all(isinstance(e, int | float) and e > 0 for e in self.eps):
+            raise PlannerError(f"MinSnapConfig.eps must be positive numbers, got {self.eps!r}")
         if int(self.max_iter) != self.max_iter or self.max_iter < 1:
             raise PlannerError(f"MinSnapConfig.max_iter must be an int >= 1, got {self.max_iter}")
 

@@ -31,7 +31,6 @@ __all__ = [
     "Path2D",
     "PlanningGrid",
     "ShortestPaths",
-    "SliceGrid",
     "build_planning_grid",
     "line_of_sight",
     "plan_path",
@@ -53,18 +52,6 @@ class GridLike(Protocol):
     data: npt.NDArray[np.int8]
     resolution: float
     origin: npt.NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class SliceGrid:
-    """A plain occupancy slice (the baselines' own map uses it)."""
-
-    data: npt.NDArray[np.int8]
-    """(H, W) int8: -1 unknown, 0 free, 100 occupied; row = y, col = x."""
-    resolution: float
-    """Cell edge, m."""
-    origin: npt.NDArray[np.float64]
-    """(3,) xyz of cell (0, 0)'s corner, m."""
 
 
 @dataclass(frozen=True)

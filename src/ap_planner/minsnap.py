@@ -390,35 +390,37 @@ def solve_min_snap(
             hold = wp[0].copy()
             position_waypoints = None
     qp = build_qp(position_waypoints, position_times, yaw_waypoints, yaw_times)
-    solver = osqp.OSQP()
+    P = sp.triu(qp.P, format="csc")
+    q = np.zeros(qp.P.shape[0])
+    attempts = []
     try:
-        solver.setup(
-            sp.triu(qp.P, format="csc"),
-            np.zeros(qp.P.shape[0]),
-            qp.A,
-            qp.b,
-            qp.b,
-            verbose=False,
-            eps_abs=config.eps_abs,
-            eps_rel=config.eps_rel,
-            max_iter=int(config.max_iter),
-            polishing=bool(config.polish),
-            polish_refine_iter=10,
-        )
-        x, status, residual = _solve(solver, qp)
-        if status != "solved" or residual > config.constraint_tol:
-            # Second, tighter pass warm-started from the first.
-            solver.update_settings(eps_abs=config.retry_eps, eps_rel=config.retry_eps)
+        for eps in config.eps:
+            solver = osqp.OSQP()
+            solver.setup(
+                P,
+                q,
+                qp.A,
+                qp.b,
+                qp.b,
+                verbose=False,
+                eps_abs=float(eps),
+                eps_rel=float(eps),
+                max_iter=int(config.max_iter),
+                polishing=bool(config.polish),
+                polish_refine_iter=20,
+            )
             x, status, residual = _solve(solver, qp)
+            attempts.append(f"eps {eps:g}: {status!r}, residual {residual:.3g}")
+            if status == "solved" and residual <= config.constraint_tol:
+                break
     except (ValueError, RuntimeError, osqp.OSQPException) as err:
         raise PlannerError(
             f"OSQP failed on the min-snap QP ({qp.A.shape[1]} vars): {err}"
         ) from err
     if status != "solved" or residual > config.constraint_tol:
         raise PlannerError(
-            f"min-snap QP solve not accurate: OSQP status {status!r}, constraint residual "
-            f"{residual:.3g} (tolerance {config.constraint_tol:.3g}); check the waypoints and "
-            "segment times"
+            f"min-snap QP solve not accurate (tolerance {config.constraint_tol:.3g}): "
+            f"{'; '.join(attempts)}; check the waypoints and segment times"
         )
     pieces = []
     cost = 0.0

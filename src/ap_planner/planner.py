@@ -108,21 +108,36 @@ class TrajectoryBuilder:
             plan = ballerina_yaw(np.empty(0), yaw0, self.yaw, self.timing)
             if plan.n_spin == 0:
                 raise PlannerError("a spin in place needs turns_at_goal > 0")
-            return solve_min_snap(wp, None, plan.waypoints, plan.times, self.solver)
-        times = segment_times(wp, self.timing)
-        plan = ballerina_yaw(times, yaw0, self.yaw, self.timing)
-        traj = solve_min_snap(wp, times, plan.waypoints, plan.times, self.solver)
+            traj = solve_min_snap(wp, None, plan.waypoints, plan.times, self.solver)
+        else:
+            times = segment_times(wp, self.timing)
+            plan = ballerina_yaw(times, yaw0, self.yaw, self.timing)
+            traj = solve_min_snap(wp, times, plan.waypoints, plan.times, self.solver)
         if self.timing.respect_limits:
             traj = self._respect_limits(traj)
         return traj
 
     def _respect_limits(self, traj: Trajectory) -> Trajectory:
-        t = np.linspace(0.0, traj.path_duration, max(50, int(traj.path_duration * 100)))
+        """Uniformly slow down until speed, acceleration, yaw rate and yaw acceleration fit.
+
+        Time scaling by k divides rates by k and accelerations by k^2, and the scaled
+        trajectory is the min-snap one for the scaled segment times.
+        """
+        t = np.linspace(0.0, traj.duration, max(50, int(traj.duration * 100)))
         st = traj.sample(t)
+        tm = self.timing
         v = float(np.linalg.norm(st.velocity, axis=1).max())
         a = float(np.linalg.norm(st.acceleration, axis=1).max())
-        a_lim = min(self.timing.acceleration, self.timing.deceleration)
-        k = max(1.0, v / self.timing.cruise_speed, math.sqrt(a / a_lim))
+        yr = float(np.abs(st.yaw_rate).max())
+        ya = float(np.abs(st.yaw_acceleration).max())
+        a_lim = min(tm.acceleration, tm.deceleration)
+        k = max(
+            1.0,
+            v / tm.cruise_speed,
+            math.sqrt(a / a_lim),
+            yr / tm.yaw_rate,
+            math.sqrt(ya / tm.yaw_acceleration),
+        )
         return traj.scaled(k * (1.0 + 1e-6)) if k > 1.0 else traj
 
 
