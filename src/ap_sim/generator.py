@@ -659,13 +659,27 @@ def generate_apartment(seed: int = 0, config: ApartmentConfig | None = None) -> 
         "office": ((0.5, 0.42, 0.35), PATTERN_WOOD),
         "hallway": ((0.45, 0.35, 0.28), PATTERN_WOOD),
     }
+    # Floors and ceilings end at the wall faces (no surface runs through a wall, so the
+    # inside of a wall is a closed solid); door thresholds get their own floor pieces.
     for name, (lo, hi) in rects.items():
         fid = b.new_object("floor", f"{name}/floor")
         color, pat = floor_styles[name]
-        b.quad_up(fid, lo, hi, 0.0, _jitter_color(rng, color, 0.04), pat)
+        color = _jitter_color(rng, color, 0.04)
+        b.quad_up(fid, (lo[0] + t / 2, lo[1] + t / 2), (hi[0] - t / 2, hi[1] - t / 2), 0.0,
+                  color, pat)
+        if name == "hallway":
+            for y, doors in ((y_h1, doors_y_h1), (y_h0, doors_y_h0)):
+                for c, w in doors:
+                    b.quad_up(fid, (c - w / 2, y - t / 2), (c + w / 2, y + t / 2), 0.0, color,
+                              pat)
+        if name == "living_room":
+            for c, w in doors_x_n:
+                b.quad_up(fid, (x_n - t / 2, c - w / 2), (x_n + t / 2, c + w / 2), 0.0, color,
+                          pat)
     cid = b.new_object("ceiling", "ceiling")
-    b.quad_up(cid, (-t / 2, -t / 2), (W + t / 2, D + t / 2), H, (0.92, 0.92, 0.9),
-              PATTERN_PLASTER, down=True)
+    for lo, hi in rects.values():
+        b.quad_up(cid, (lo[0] + t / 2, lo[1] + t / 2), (hi[0] - t / 2, hi[1] - t / 2), H,
+                  (0.92, 0.92, 0.9), PATTERN_PLASTER, down=True)
 
     # Keep-out zones: 1.1 m in front of every doorway on both sides, inset room rects.
     keep: list[tuple[np.ndarray, np.ndarray]] = []
