@@ -232,7 +232,7 @@ class BaselinePlanner:
         self.config = config
         self.grid_config: GridConfig = config.grid()
         self.sampling: SamplingConfig = config.sampling()
-        self.baseline: BaselineConfig = observed.config
+        self.baseline: BaselineConfig = config.baseline()
         self.builder = TrajectoryBuilder(config.timing(), config.yaw(), MinSnapConfig())
         self.rng = np.random.default_rng(config.seed if seed is None else seed)
         self.visited: list[npt.NDArray[np.float64]] = []

@@ -1,0 +1,120 @@
+import math
+
+import numpy as np
+import pytest
+
+from ap_msgs_py.occupancy import GridMap
+from ap_planner.config import GridConfig
+from ap_planner.errors import PlannerError
+from ap_planner.grid import build_planning_grid, plan_path, shortest_paths, supercover_cells
+
+S2 = math.sqrt(2.0)
+
+
+def _grid(data, res=1.0):
+    return GridMap(np.asarray(data, dtype=np.int8), res, np.array([0.0, 0.0, 1.5]))
+
+
+def _center(cell, res=1.0):
+    return np.array([(cell[1] + 0.5) * res, (cell[0] + 0.5) * res])
+
+
+def _dense_cells(waypoints, res):
+    """Cells of densely sampled points on the waypoint polyline (independent of supercover)."""
+    out = []
+    for a, b in zip(waypoints[:-1], waypoints[1:], strict=True):
+        s = np.linspace(0, 1, 2000)[:, None]
+        p = a[None] + s * (b - a)[None]
+        out.append(np.floor(p[:, ::-1] / res).astype(int))
+    return np.unique(np.concatenate(out), axis=0)
+
+
+@pytest.mark.parametrize(
+    "goal, expected", [((4, 4), 4 * S2), ((0, 4), 4.0), ((2, 4), 2 * S2 + 2), ((3, 0), 3.0)]
+)
+def test_dijkstra_open_grid_known_lengths(goal, expected):
+    pg = build_planning_grid(_grid(np.zeros((5, 5))), GridConfig(dilation_cells=0))
+    sp = shortest_paths(pg, _center((0, 0)))
+    assert sp.distance[goal] == pytest.approx(expected)
+    cells = sp.cell_path(goal)
+    steps = np.linalg.norm(np.diff(cells, axis=0), axis=1)
+    assert steps.sum() == pytest.approx(expected)
+
+
+def test_dijkstra_detour_around_wall_without_corner_cutting():
+    data = np.zeros((5, 5))
+    data[0:4, 2] = 100  # wall with one opening at row 4
+    pg = build_planning_grid(_grid(data), GridConfig(dilation_cells=0))
+    sp = shortest_paths(pg, _center((0, 0)))
+    # Down to (4, 1), through the opening (4, 2) to (4, 3), diagonal, up to (0, 4).
+    assert sp.distance[4, 2] == pytest.approx(4 + S2)
+    assert sp.distance[0, 4] == pytest.approx(8 + 2 * S2)
+    assert not np.isfinite(sp.distance[0, 2])
+
+
+def test_dilation_blocks_neighbours_and_paths_avoid_it():
+    data = np.zeros((9, 9))
+    data[4, 4] = 100
+    pg = build_planning_grid(_grid(data, 0.1), GridConfig())
+    assert not pg.traversable[4, 4]
+    assert not pg.traversable[3, 4] and not pg.traversable[4, 5]
+    assert pg.traversable[3, 3]  # one-cell disk: diagonal neighbour stays free
+    pg2 = build_planning_grid(_grid(data, 0.1), GridConfig(dilation_radius=0.25))
+    assert not pg2.traversable[2, 4] and not pg2.traversable[3, 3]
+    sp = shortest_paths(pg2, _center((4, 0), 0.1))
+    path = plan_path(pg2, sp, _center((4, 0), 0.1), (4, 8))
+    cells = _dense_cells(path.waypoints, 0.1)
+    assert pg2.traversable[cells[:, 0], cells[:, 1]].all()
+    assert path.length <= path.dijkstra_length + 1e-9
+    assert path.length > 0.8  # had to go round
+
+
+def test_unknown_is_neither_goal_nor_passage():
+    data = np.zeros((7, 7))
+    data[1:6, 3] = -1  # unknown strip: the straight line would cross it
+    pg = build_planning_grid(_grid(data), GridConfig(dilation_cells=0))
+    sp = shortest_paths(pg, _center((3, 0)))
+    assert not np.isfinite(sp.distance[3, 3])
+    with pytest.raises(PlannerError):
+        sp.cell_path((3, 3))
+    path = plan_path(pg, sp, _center((3, 0)), (3, 6))
+    cells = _dense_cells(path.waypoints, 1.0)
+    assert pg.traversable[cells[:, 0], cells[:, 1]].all()
+    # Round the strip through row 0 (or 6), never diagonally past its end cell.
+    assert path.dijkstra_length == pytest.approx(4 + 4 * S2)
+
+
+def test_random_grids_paths_stay_in_traversable_space():
+    rng = np.random.default_rng(7)
+    for trial in range(6):
+        data = rng.choice([0, 100, -1], p=[0.8, 0.12, 0.08], size=(25, 25)).astype(np.int8)
+        data[12, 12] = 0
+        pg = build_planning_grid(_grid(data, 0.2), GridConfig(dilation_cells=trial % 2))
+        if not pg.traversable[12, 12]:
+            continue
+        start = _center((12, 12), 0.2)
+        sp = shortest_paths(pg, start)
+        reach = np.argwhere(sp.reachable)
+        for goal in reach[rng.choice(len(reach), size=min(5, len(reach)), replace=False)]:
+            path = plan_path(pg, sp, start, (int(goal[0]), int(goal[1])))
+            cells = _dense_cells(path.waypoints, 0.2)
+            assert pg.traversable[cells[:, 0], cells[:, 1]].all()
+            assert path.length <= path.dijkstra_length + 1e-9
+
+
+def test_supercover_includes_corner_neighbours():
+    cells = {tuple(c) for c in supercover_cells([0.5, 0.5], [2.5, 2.5])}
+    assert {(0, 0), (1, 1), (2, 2), (0, 1), (1, 0), (1, 2), (2, 1)} <= cells
+    straight = {tuple(c) for c in supercover_cells([0.5, 0.5], [0.5, 3.5])}
+    assert straight == {(0, 0), (0, 1), (0, 2), (0, 3)}
+
+
+def test_start_outside_or_far_from_free_space_raises():
+    pg = build_planning_grid(_grid(np.zeros((4, 4))), GridConfig(dilation_cells=0))
+    with pytest.raises(PlannerError, match="outside"):
+        shortest_paths(pg, [10.0, 10.0])
+    data = np.full((6, 6), 100)
+    data[0, 0] = 0
+    pg2 = build_planning_grid(_grid(data), GridConfig(dilation_cells=0))
+    with pytest.raises(PlannerError, match="from known free space"):
+        shortest_paths(pg2, _center((5, 5)), snap_radius=1.0)

@@ -1,0 +1,170 @@
+import math
+
+import numpy as np
+import pytest
+
+from ap_msgs_py.occupancy import GridMap
+from ap_planner.config import InformationConfig, PlannerConfig
+from ap_planner.errors import PlannerError
+from ap_planner.information import (
+    MODALITIES,
+    Termination,
+    ViewEntropies,
+    gaussian_entropy,
+    predictive_information,
+    score_candidates,
+)
+from ap_planner.planner import PIPlanner, camera_poses
+
+SIGMA2 = 0.01
+
+
+def _room(n=30, res=0.2):
+    data = np.zeros((n, n), dtype=np.int8)
+    data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = 100
+    return GridMap(data, res, np.array([-3.0, -3.0, 1.5]))
+
+
+def _seen_region_fraction(T):
+    """Fraction of points along each optical axis (0.3..3 m) with x > 1.5 (the unknown zone)."""
+    d = np.linspace(0.3, 3.0, 10)
+    pts = T[:, None, :3, 3] + d[None, :, None] * T[:, None, :3, 2]
+    return (pts[..., 0] > 1.5).mean(axis=1)
+
+
+class FakeEnsemble:
+    """Two members that agree everywhere except, by ``spread``, in the zone x > 1.5."""
+
+    def __init__(self, spread):
+        self.spread = spread
+        self.calls = 0
+
+    def __call__(self, T):
+        self.calls += 1
+        f = _seen_region_fraction(T)
+        mu1 = np.zeros_like(f)
+        mu2 = self.spread * f
+        mixture_var = SIGMA2 + ((mu1 - mu2) / 2) ** 2  # law of total variance, 2 members
+        marg = np.repeat(gaussian_entropy(mixture_var)[:, None], 4, axis=1)
+        cond = np.repeat(gaussian_entropy(np.full_like(f, SIGMA2))[:, None], 4, axis=1)
+        return ViewEntropies(marg, cond)
+
+
+def test_identical_members_give_zero_information():
+    ent = FakeEnsemble(spread=0.0)(camera_poses(np.zeros((5, 3)), np.linspace(0, 6, 5)))
+    np.testing.assert_allclose(predictive_information(ent), 0.0, atol=1e-12)
+    sc = score_candidates(ent, 5)
+    np.testing.assert_allclose(sc.total, 0.0, atol=1e-12)
+
+
+def test_weights_and_aggregation():
+    rng = np.random.default_rng(0)
+    cond = rng.uniform(0, 1, (6, 4))
+    info = rng.uniform(0, 1, (6, 4))
+    ent = ViewEntropies(cond + info, cond)
+    sc = score_candidates(ent, 2)
+    per = info.reshape(2, 3, 4).mean(axis=1)
+    np.testing.assert_allclose(sc.per_modality, per)
+    np.testing.assert_allclose(sc.total, per @ [1, 1, 3, 2])
+    summed = score_candidates(ent, 2, InformationConfig(aggregate="sum", w_semantic=0))
+    np.testing.assert_allclose(summed.total, info.reshape(2, 3, 4).sum(axis=1) @ [1, 1, 0, 2])
+    with pytest.raises(PlannerError):
+        score_candidates(ent, 4)
+
+
+def test_from_render_info_structured_array():
+    names = [f"{m}_{k}" for m in MODALITIES for k in ("marginal", "conditional")]
+    arr = np.zeros(3, dtype=[("x", "f4"), ("y", "f4"), ("z", "f4")] + [(n, "f4") for n in names])
+    arr["semantic_marginal"] = [1.0, 2.0, 3.0]
+    arr["semantic_conditional"] = 0.5
+    ent = ViewEntropies.from_structured(arr)
+    np.testing.assert_allclose(predictive_information(ent)[:, 2], [0.5, 1.5, 2.5])
+    with pytest.raises(PlannerError, match="entropy fields"):
+        ViewEntropies.from_structured(np.zeros(2, dtype=[("x", "f4")]))
+
+
+def test_planner_prefers_views_into_disagreement():
+    cfg = PlannerConfig(n_candidates=8, n_views=10, seed=3)
+    planner = PIPlanner(cfg)
+    fake = FakeEnsemble(spread=2.0)
+    rec = planner.plan(_room(), np.array([-1.5, 0.0, 1.5]), 0.0, fake)
+    assert len(rec.candidates) == 8 and not rec.fallback and not rec.spin_only
+    # Ground truth score, computed here from the fake ensemble's definition.
+    truth = []
+    for c in rec.candidates:
+        f = _seen_region_fraction(c.views)
+        truth.append(np.mean(0.5 * np.log1p((f * 2.0 / 2) ** 2 / SIGMA2)) * 7.0)
+    truth = np.asarray(truth)
+    assert rec.chosen == int(np.argmax(truth))
+    np.testing.assert_allclose(rec.totals, truth, rtol=1e-9)
+    fractions = [_seen_region_fraction(c.views).mean() for c in rec.candidates]
+    assert fractions[rec.chosen] > np.median(fractions)
+    assert rec.best_pi == pytest.approx(truth.max())
+    assert rec.modality_scores()["semantic"] == pytest.approx(truth.max() / 7.0)
+
+
+def test_views_follow_trajectory_and_include_goal_spin():
+    planner = PIPlanner(PlannerConfig(n_candidates=3, n_views=20, seed=1))
+    proposal = planner.propose(_room(), np.array([0.0, 0.0, 1.5]), 0.5)
+    for c in proposal.candidates:
+        assert c.views.shape == (20, 4, 4)
+        assert c.view_times[-1] == pytest.approx(c.trajectory.duration)
+        in_spin = c.view_times > c.trajectory.path_duration
+        assert in_spin.sum() >= 2
+        np.testing.assert_allclose(c.views[in_spin, :3, 3], np.tile(c.goal, (in_spin.sum(), 1)))
+        R = c.views[:, :3, :3]
+        np.testing.assert_allclose(np.linalg.det(R), 1.0)
+        np.testing.assert_allclose(R[:, :, 1], np.tile([0, 0, -1.0], (20, 1)), atol=1e-12)
+    assert proposal.all_views().shape == (60, 4, 4)
+
+
+def test_camera_pose_convention():
+    T = camera_poses(np.array([[1.0, 2.0, 1.5]]), np.array([math.pi / 2]))[0]
+    np.testing.assert_allclose(T[:3, 2], [0, 1, 0], atol=1e-12)  # looks along +y
+    np.testing.assert_allclose(T[:3, 0], [1, 0, 0], atol=1e-12)  # right = +x
+    np.testing.assert_allclose(T[:3, 3], [1, 2, 1.5])
+
+
+def test_termination_after_exactly_five_low_iterations():
+    term = Termination(threshold=0.15, patience=5)
+    seq = [0.1] * 4 + [0.3] + [0.1] * 5
+    fired = [term.update(v) for v in seq]
+    assert fired == [False] * 9 + [True]
+    assert term.low_count == 5
+    planner = PIPlanner(PlannerConfig(n_candidates=3, n_views=4, seed=0))
+    fake = FakeEnsemble(spread=0.0)
+    states = []
+    for _ in range(6):
+        rec = planner.plan(_room(), np.array([0.0, 0.0, 1.5]), 0.0, fake)
+        states.append((rec.low_count, rec.terminated))
+    assert states == [(1, False), (2, False), (3, False), (4, False), (5, True), (5, True)]
+
+
+def test_fallback_uses_best_scored_or_random():
+    planner = PIPlanner(PlannerConfig(n_candidates=4, n_views=5, seed=2))
+    proposal = planner.propose(_room(), np.array([0.0, 0.0, 1.5]), 0.0)
+    fake = FakeEnsemble(spread=2.0)
+    partial = [fake(c.views) for c in proposal.candidates[:2]]
+    rec = planner.fallback(proposal, partial, "render timed out")
+    assert rec.fallback and "timed out" in rec.warning
+    assert rec.chosen in (0, 1) and np.isnan(rec.totals[2:]).all()
+    assert rec.totals[rec.chosen] == np.nanmax(rec.totals)
+    assert planner.termination.low_count == 0
+    rec2 = planner.fallback(proposal, [], "render timed out")
+    assert rec2.fallback and np.isnan(rec2.best_pi) and 0 <= rec2.chosen < 4
+
+
+def test_no_free_reachable_goal_spins_in_place():
+    data = np.full((10, 10), -1, dtype=np.int8)
+    data[5, 5] = 0
+    grid = GridMap(data, 0.2, np.array([0.0, 0.0, 1.5]))
+    planner = PIPlanner(PlannerConfig(n_candidates=4, n_views=6, dilation_cells=0))
+    start = np.array([1.1, 1.1, 1.4])
+    proposal = planner.propose(grid, start, 0.0)
+    assert proposal.spin_only and "spinning in place" in proposal.warning
+    rec = planner.spin_record(proposal)
+    st = rec.trajectory.sample(np.linspace(0, rec.trajectory.duration, 20))
+    np.testing.assert_allclose(st.position, np.tile(start, (20, 1)))
+    assert st.yaw[-1] == pytest.approx(2 * math.pi)
+    # Start outside the map: also a spin, not an exception.
+    assert planner.propose(grid, np.array([50.0, 0.0, 1.5]), 0.0).spin_only
