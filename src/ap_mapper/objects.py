@@ -86,7 +86,7 @@ class SemanticVoxelMap:
         voxel_size: voxel edge, metres (paper: 0.1).
         n_classes: number of class ids including 0 ("none"); ids >= n_classes are rejected.
         max_entries: cap on stored (voxel, class) entries, bounding memory
-            (about 16 bytes per entry plus 32 per voxel).
+            (16 bytes per entry plus 40 per stored voxel).
 
     Raises:
         MapperError: invalid bounds, voxel size, class count or cap.
@@ -256,29 +256,20 @@ class SemanticVoxelMap:
         nx, ny, _ = (int(v) for v in self.dims)
         keys = idx[:, 0] + nx * (idx[:, 1] + ny * idx[:, 2])
 
-        # Voxel table: merge sums and counts.
-        all_keys = np.concatenate([self._vox_keys, keys])
-        uniq, inv = np.unique(all_keys, return_inverse=True)
-        sums = np.empty((uniq.size, 3), dtype=np.float64)
-        for j in range(3):
-            sums[:, j] = np.bincount(
-                inv, weights=np.concatenate([self._vox_sum[:, j], points[:, j]]),
-                minlength=uniq.size,
-            )
-        counts = np.bincount(
-            inv, weights=np.concatenate([self._vox_n, np.ones(keys.size, np.int64)]),
-            minlength=uniq.size,
-        ).astype(np.int64)
-        self._vox_keys, self._vox_sum, self._vox_n = uniq, sums, counts
-
-        # Vote table.
-        vkeys = np.concatenate([self._vote_keys, keys * self.n_classes + classes])
-        vuniq, vinv = np.unique(vkeys, return_inverse=True)
-        votes = np.bincount(
-            vinv, weights=np.concatenate([self._vote_n, np.ones(keys.size, np.int64)]),
-            minlength=vuniq.size,
-        ).astype(np.int64)
-        self._vote_keys, self._vote_n = vuniq, votes
+        # Reduce this frame first (sort N points), then merge into the sorted tables in O(M).
+        uniq, inv = np.unique(keys, return_inverse=True)
+        sums = np.stack(
+            [np.bincount(inv, weights=points[:, j], minlength=uniq.size) for j in range(3)],
+            axis=1,
+        )
+        counts = np.bincount(inv, minlength=uniq.size).astype(np.int64)
+        self._vox_keys, (self._vox_sum, self._vox_n) = _merge_sorted(
+            self._vox_keys, (self._vox_sum, self._vox_n), uniq, (sums, counts)
+        )
+        vuniq, vcounts = np.unique(keys * self.n_classes + classes, return_counts=True)
+        self._vote_keys, (self._vote_n,) = _merge_sorted(
+            self._vote_keys, (self._vote_n,), vuniq, (vcounts.astype(np.int64),)
+        )
         n_evicted = self._evict()
         return IntegrateStats(int(keys.size), n_outside, n_evicted)
 
@@ -386,6 +377,24 @@ class SemanticVoxelMap:
                     found.append(Detection(int(class_id), pts[member].mean(axis=0), n))
             detections.extend(sorted(found, key=lambda d: -d.n_voxels))
         return detections
+
+
+def _merge_sorted(
+    keys: npt.NDArray[np.int64],
+    values: tuple[np.ndarray, ...],
+    new_keys: npt.NDArray[np.int64],
+    new_values: tuple[np.ndarray, ...],
+) -> tuple[npt.NDArray[np.int64], tuple[np.ndarray, ...]]:
+    """Add ``new_values`` into sorted unique ``keys``: sum where present, insert otherwise."""
+    pos = np.searchsorted(keys, new_keys)
+    present = pos < keys.size
+    present[present] = keys[pos[present]] == new_keys[present]
+    merged = []
+    for val, add in zip(values, new_values, strict=True):
+        val = val.copy()
+        val[pos[present]] += add[present]
+        merged.append(np.insert(val, pos[~present], add[~present], axis=0))
+    return np.insert(keys, pos[~present], new_keys[~present]), tuple(merged)
 
 
 def detections_to_array(detections: Sequence[Detection]) -> np.ndarray:
