@@ -20,7 +20,6 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any, TypeVar
 
 import rclpy
-from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.context import Context
 from rclpy.executors import Executor, ExternalShutdownException, MultiThreadedExecutor
@@ -30,6 +29,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 
 from ap_msgs_py.environment import ConfigError, configure_environment, fastdds_profile_path
+from ap_msgs_py.stamps import ns_to_stamp, stamp_to_ns
+from ap_msgs_py.topics import QOS_PROFILES
 
 __all__ = [
     "ConfigError",
@@ -48,39 +49,32 @@ __all__ = [
 T = TypeVar("T")
 
 def qos(kind: str, depth: int | None = None) -> QoSProfile:
-    """QoS profile by kind.
+    """Rclpy QoS profile for a kind of :data:`ap_msgs_py.topics.QOS_PROFILES`.
 
-    Kinds: ``sensor`` (reliable, keep last 10: observations must not be lost, they are the
-    mapper's training data), ``reliable`` (keep last 10), ``latched`` (reliable,
-    transient-local, keep last 1: late joiners get the last message, e.g. ground truth,
-    occupancy), ``best_effort`` (keep last 5, for viewers).
+    Kinds: ``sensor`` (reliable, keep last 10: observations are the mapper's training data),
+    ``reliable``, ``latched`` (transient-local, keep last 1: late joiners get the last
+    message) and ``best_effort`` (for viewers).
+
+    Raises:
+        ConfigError: unknown kind.
     """
-    table = {
-        "sensor": (ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, 10),
-        "reliable": (ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, 10),
-        "latched": (ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL, 1),
-        "best_effort": (ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE, 5),
-    }
-    if kind not in table:
-        raise ConfigError(f"unknown QoS kind {kind!r}; expected one of {sorted(table)}")
-    reliability, durability, default_depth = table[kind]
+    desc = QOS_PROFILES.get(kind)
+    if desc is None:
+        raise ConfigError(f"unknown QoS kind {kind!r}; expected one of {sorted(QOS_PROFILES)}")
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
-        depth=default_depth if depth is None else depth,
-        reliability=reliability,
-        durability=durability,
+        depth=desc.depth if depth is None else depth,
+        reliability=(
+            ReliabilityPolicy.RELIABLE
+            if desc.reliability == "reliable"
+            else ReliabilityPolicy.BEST_EFFORT
+        ),
+        durability=(
+            DurabilityPolicy.TRANSIENT_LOCAL
+            if desc.durability == "transient_local"
+            else DurabilityPolicy.VOLATILE
+        ),
     )
-
-
-def stamp_to_ns(stamp: Time) -> int:
-    """builtin_interfaces/Time -> integer nanoseconds (also the id of a request)."""
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
-def ns_to_stamp(ns: int) -> Time:
-    """Integer nanoseconds -> builtin_interfaces/Time."""
-    ns = int(ns)
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
 def spin_until(
@@ -245,7 +239,6 @@ def run_nodes(
 
     def _on_signal(signum: int, _frame: Any) -> None:
         stop.set()
-        context.try_shutdown()
 
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _on_signal)
