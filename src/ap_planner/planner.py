@@ -44,6 +44,7 @@ __all__ = [
     "PIPlanner",
     "TrajectoryBuilder",
     "camera_poses",
+    "path_poses",
     "sample_views",
 ]
 
@@ -67,6 +68,22 @@ def camera_poses(position: npt.ArrayLike, yaw: npt.ArrayLike) -> npt.NDArray[np.
     T[:, :3, 2] = np.stack([c, s, np.zeros_like(y)], axis=-1)
     T[:, :3, 3] = p
     T[:, 3, 3] = 1.0
+    return T
+
+
+def path_poses(waypoints: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """(L, 4, 4) body poses at (L, 3) waypoints, heading along the next segment (yaw only).
+
+    The last waypoint keeps the heading of the segment before it.
+    """
+    wp = np.asarray(waypoints, dtype=np.float64).reshape(-1, 3)
+    d = np.diff(wp[:, :2], axis=0)
+    yaw = np.arctan2(d[:, 1], d[:, 0]) if len(d) else np.zeros(0)
+    yaw = np.concatenate([yaw, yaw[-1:] if len(yaw) else [0.0]])
+    c, s = np.cos(yaw), np.sin(yaw)
+    T = np.tile(np.eye(4), (len(wp), 1, 1))
+    T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = c, -s, s, c
+    T[:, :3, 3] = wp
     return T
 
 

@@ -1,0 +1,420 @@
+"""ROS 2 node ``ap_planner``: the thin wiring of the planner core to topics.
+
+A timer drives a small state machine; callbacks only translate messages and record them:
+
+``waiting`` (for the last trajectory's terminal status, the odometry, the occupancy slice
+and, if ``wait_train_steps`` > 0, a mapper diagnostics message received after that status
+with ``steps_since_last_frame >= wait_train_steps``) -> ``rendering`` (pi only: one
+``/mapper/render/views`` request per candidate, header.stamp = request id, matched against
+``/mapper/render/info``; a reply not within ``render_timeout_s`` is re-sent
+``render_retries`` times, then the iteration falls back) -> publish -> ``waiting`` ...
+-> ``terminated`` (diagnostics say so; no more trajectories).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from action_msgs.msg import GoalStatus
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Point, PoseArray, PoseStamped
+from nav_msgs.msg import OccupancyGrid, Odometry, Path
+from rclpy.context import Context
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from std_msgs.msg import ColorRGBA
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+from visualization_msgs.msg import Marker, MarkerArray
+
+from ap_msgs_py import topics
+from ap_msgs_py.camera import camera_info_to_model
+from ap_msgs_py.diagnostics import OK, WARN, diagnostics_to_figures, figures_to_diagnostics
+from ap_msgs_py.errors import MsgError
+from ap_msgs_py.geometry import (
+    matrices_to_pose_array,
+    odometry_to_state,
+    pose_stamped_to_matrix,
+    quaternion_to_yaw,
+)
+from ap_msgs_py.image import image_to_array
+from ap_msgs_py.occupancy import occupancy_to_grid
+from ap_msgs_py.point_cloud import cloud_to_array
+from ap_msgs_py.runtime import declare_config, qos, run_nodes, stamp_to_ns
+from ap_msgs_py.status import goal_status_to_id, is_terminal
+from ap_msgs_py.sync import ExactStampSynchronizer
+from ap_msgs_py.trajectory import matrices_to_path, states_to_trajectory
+
+from .baselines import BaselinePlanner, ObservedGrid
+from .config import PlannerConfig
+from .errors import PlannerError
+from .information import ViewEntropies
+from .planner import CandidateSet, IterationRecord, PIPlanner, path_poses
+
+__all__ = ["PlannerNode", "main"]
+
+_MAX_PENDING_FRAMES = 200
+
+
+def _qos(name: str):
+    return qos(topics.topic_spec(name).qos)
+
+
+class PlannerNode(Node):
+    """Plans the next trajectory whenever the last one has finished (see module docstring)."""
+
+    def __init__(
+        self, *, context: Context | None = None, parameter_overrides: Sequence[Any] | None = None
+    ) -> None:
+        """Declare parameters, build the core planner, wire topics and the timer."""
+        super().__init__(
+            "ap_planner", context=context, parameter_overrides=list(parameter_overrides or [])
+        )
+        self.config: PlannerConfig = declare_config(self, PlannerConfig)
+        cfg = self.config
+        self.pi = PIPlanner(cfg) if cfg.planner == "pi" else None
+        self.baseline: BaselinePlanner | None = None
+        self.state = "waiting"
+        self.expected_id = 0  # the sim's initial spin is trajectory 0
+        self.sim_done = False
+        self.sim_done_time_ns = 0
+        self.mapper_steps: int | None = None
+        self.mapper_steps_time_ns = 0
+        self.grid = None
+        self.body = None
+        self.camera = None
+        self.iteration = 0
+        self.last_record: IterationRecord | None = None
+        self.errors = 0
+        self.fallbacks = 0
+        self.terminated = False
+        self._last_id = 0
+        # Rendering state (pi).
+        self.proposal: CandidateSet | None = None
+        self.scored: list[ViewEntropies] = []
+        self.request_id = 0
+        self.request_deadline_ns = 0
+        self.attempts = 0
+        self._pending_frames: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+
+        self.pub_traj = self.create_publisher(
+            MultiDOFJointTrajectory, topics.TRAJECTORY, _qos(topics.TRAJECTORY)
+        )
+        self.pub_path = self.create_publisher(Path, topics.PATH, _qos(topics.PATH))
+        self.pub_cand = self.create_publisher(
+            MarkerArray, topics.CANDIDATES, _qos(topics.CANDIDATES)
+        )
+        self.pub_diag = self.create_publisher(
+            DiagnosticArray, topics.DIAGNOSTICS, _qos(topics.DIAGNOSTICS)
+        )
+        self.pub_views = self.create_publisher(
+            PoseArray, topics.RENDER_VIEWS, _qos(topics.RENDER_VIEWS)
+        )
+        self.create_subscription(
+            OccupancyGrid, topics.OCCUPANCY, self._on_occupancy, _qos(topics.OCCUPANCY)
+        )
+        self.create_subscription(
+            GoalStatus, topics.TRAJECTORY_STATUS, self._on_status, _qos(topics.TRAJECTORY_STATUS)
+        )
+        self.create_subscription(
+            Odometry, topics.ODOMETRY, self._on_odometry, _qos(topics.ODOMETRY)
+        )
+        self.create_subscription(
+            DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics, _qos(topics.DIAGNOSTICS)
+        )
+        self.create_subscription(
+            PointCloud2, topics.RENDER_INFO, self._on_render_info, _qos(topics.RENDER_INFO)
+        )
+        if cfg.planner != "pi":
+            self.sync = ExactStampSynchronizer(("depth", "pose"))
+            self.create_subscription(
+                CameraInfo, topics.CAMERA_INFO, self._on_camera_info, _qos(topics.CAMERA_INFO)
+            )
+            self.create_subscription(Image, topics.DEPTH, self._on_depth, _qos(topics.DEPTH))
+            self.create_subscription(
+                PoseStamped, topics.CAMERA_POSE, self._on_pose, _qos(topics.CAMERA_POSE)
+            )
+        self.timer = self.create_timer(cfg.tick_period_s, self._tick)
+        self.get_logger().info(
+            f"ap_planner ready: planner={cfg.planner}, {cfg.n_candidates} candidates x "
+            f"{cfg.n_views} views, wait_train_steps={cfg.wait_train_steps}"
+        )
+
+    # ------------------------------------------------------------------ callbacks
+
+    def _on_occupancy(self, msg: OccupancyGrid) -> None:
+        try:
+            self.grid = occupancy_to_grid(msg)
+        except MsgError as err:
+            self._error(f"bad occupancy grid: {err}")
+            return
+        if self.config.planner != "pi" and self.baseline is None:
+            observed = ObservedGrid.like(
+                self.grid, self.config.flight_height, self.config.baseline()
+            )
+            self.baseline = BaselinePlanner(self.config.planner, observed, self.config)
+            for depth, K, T in self._pending_frames:
+                observed.integrate(depth, K, T)
+            self._pending_frames.clear()
+
+    def _on_status(self, msg: GoalStatus) -> None:
+        try:
+            tid, status = goal_status_to_id(msg)
+        except MsgError as err:
+            self._error(f"bad trajectory status: {err}")
+            return
+        if tid == self.expected_id and is_terminal(status) and not self.sim_done:
+            self.sim_done = True
+            self.sim_done_time_ns = self._now_ns()
+
+    def _on_odometry(self, msg: Odometry) -> None:
+        try:
+            self.body = odometry_to_state(msg)
+        except MsgError as err:
+            self._error(f"bad odometry: {err}")
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        mapper = diagnostics_to_figures(msg).get("ap_mapper")
+        if mapper and "steps_since_last_frame" in mapper:
+            try:
+                self.mapper_steps = int(float(mapper["steps_since_last_frame"]))
+            except ValueError:
+                return
+            self.mapper_steps_time_ns = self._now_ns()
+
+    def _on_camera_info(self, msg: CameraInfo) -> None:
+        try:
+            self.camera = camera_info_to_model(msg)
+        except MsgError as err:
+            self._error(f"bad camera info: {err}")
+
+    def _on_depth(self, msg: Image) -> None:
+        self._observe(self.sync.add("depth", stamp_to_ns(msg.header.stamp), msg))
+
+    def _on_pose(self, msg: PoseStamped) -> None:
+        self._observe(self.sync.add("pose", stamp_to_ns(msg.header.stamp), msg))
+
+    def _observe(self, pair: dict | None) -> None:
+        if pair is None or self.camera is None:
+            return
+        try:
+            depth = np.array(image_to_array(pair["depth"]), dtype=np.float32)
+            T = pose_stamped_to_matrix(pair["pose"])
+        except MsgError as err:
+            self._error(f"bad observation: {err}")
+            return
+        K = np.asarray(self.camera.K, dtype=np.float64)
+        if self.baseline is None:
+            if len(self._pending_frames) < _MAX_PENDING_FRAMES:
+                self._pending_frames.append((depth, K, T))
+            return
+        try:
+            self.baseline.observed.integrate(depth, K, T)
+        except PlannerError as err:
+            self._error(f"could not integrate depth image: {err}")
+
+    def _on_render_info(self, msg: PointCloud2) -> None:
+        if self.state != "rendering" or stamp_to_ns(msg.header.stamp) != self.request_id:
+            return
+        cand = self.proposal.candidates[len(self.scored)]
+        try:
+            ent = ViewEntropies.from_structured(cloud_to_array(msg).reshape(-1))
+            if len(ent.marginal) != len(cand.views):
+                raise PlannerError(
+                    f"render reply has {len(ent.marginal)} points, expected {len(cand.views)}"
+                )
+        except (MsgError, PlannerError) as err:
+            self._error(f"bad render reply {self.request_id}: {err}")
+            return
+        self.scored.append(ent)
+        if len(self.scored) == len(self.proposal.candidates):
+            try:
+                rec = self.pi.choose(
+                    self.proposal,
+                    ViewEntropies(
+                        np.concatenate([e.marginal for e in self.scored]),
+                        np.concatenate([e.conditional for e in self.scored]),
+                    ),
+                )
+            except PlannerError as err:
+                self._error(f"scoring failed: {err}")
+                rec = self.pi.fallback(self.proposal, [], f"scoring failed ({err})")
+            self._finish(rec)
+        else:
+            self._request(new=True)
+
+    # ------------------------------------------------------------------ state machine
+
+    def _tick(self) -> None:
+        if self.state == "terminated":
+            return
+        if self.state == "rendering":
+            if self._now_ns() >= self.request_deadline_ns:
+                if self.attempts <= self.config.render_retries:
+                    self.get_logger().warning(
+                        f"render reply {self.request_id} not within "
+                        f"{self.config.render_timeout_s} s; retry {self.attempts}/"
+                        f"{self.config.render_retries}"
+                    )
+                    self._request(new=False)
+                else:
+                    self.fallbacks += 1
+                    rec = self.pi.fallback(
+                        self.proposal,
+                        self.scored,
+                        f"no render reply after {self.config.render_retries + 1} tries",
+                    )
+                    self._finish(rec)
+            return
+        if self._ready():
+            self._plan()
+
+    def _ready(self) -> bool:
+        if not self.sim_done or self.body is None:
+            return False
+        if self.config.planner == "pi" and self.grid is None:
+            return False
+        if self.config.planner != "pi" and self.baseline is None:
+            return False
+        if self.config.wait_train_steps > 0:
+            if self.mapper_steps is None or self.mapper_steps_time_ns < self.sim_done_time_ns:
+                return False
+            if self.mapper_steps < self.config.wait_train_steps:
+                return False
+        return True
+
+    def _plan(self) -> None:
+        start = np.asarray(self.body.position, dtype=np.float64)
+        yaw0 = float(quaternion_to_yaw(self.body.quaternion))
+        try:
+            if self.pi is not None:
+                proposal = self.pi.propose(self.grid, start, yaw0)
+                if proposal.spin_only:
+                    self._finish(self.pi.spin_record(proposal))
+                    return
+                self.proposal = proposal
+                self.scored = []
+                self.state = "rendering"
+                self._request(new=True)
+            else:
+                self._finish(self.baseline.plan(start, yaw0))
+        except PlannerError as err:
+            self._error(f"planning failed: {err}")
+
+    def _request(self, *, new: bool) -> None:
+        cand = self.proposal.candidates[len(self.scored)]
+        self.attempts = 1 if new else self.attempts + 1
+        self.request_id = self._unique_ns()
+        self.pub_views.publish(matrices_to_pose_array(cand.views, self.request_id, "map"))
+        self.request_deadline_ns = self._now_ns() + int(self.config.render_timeout_s * 1e9)
+
+    def _finish(self, rec: IterationRecord) -> None:
+        self.proposal = None
+        self.scored = []
+        self.iteration = rec.iteration
+        self.last_record = rec
+        limit = self.config.max_iterations
+        self.terminated = rec.terminated or (limit > 0 and rec.iteration >= limit)
+        if rec.warning:
+            self.get_logger().warning(f"iteration {rec.iteration}: {rec.warning}")
+        self._publish_candidates(rec)
+        if self.terminated:
+            self.state = "terminated"
+            self.get_logger().info(
+                f"exploration terminated after {rec.iteration} iterations "
+                f"(low_count {rec.low_count}); no more trajectories"
+            )
+            self._publish_diagnostics()
+            return
+        try:
+            states = rec.trajectory.to_sampled_states(self.config.sample_rate)
+            tid = self._unique_ns()
+            self.expected_id = tid
+            self.sim_done = False
+            msg = states_to_trajectory(states, tid, "map")
+            cand = rec.chosen_candidate
+            path = matrices_to_path(path_poses(cand.waypoints), tid, "map")
+        except (MsgError, PlannerError) as err:
+            self._error(f"could not publish trajectory: {err}")
+            self.state = "waiting"
+            return
+        self.state = "waiting"
+        self.pub_traj.publish(msg)
+        self.pub_path.publish(path)
+        self._publish_diagnostics()
+        self.get_logger().info(
+            f"iteration {rec.iteration}: trajectory {tid} ({rec.trajectory.duration:.1f} s) "
+            f"to {np.round(cand.goal, 2).tolist()}, score {rec.totals[rec.chosen]:.4g}"
+        )
+
+    # ------------------------------------------------------------------ outputs
+
+    def _publish_candidates(self, rec: IterationRecord) -> None:
+        totals = np.asarray(rec.totals, dtype=np.float64)
+        finite = np.isfinite(totals)
+        lo = totals[finite].min() if finite.any() else 0.0
+        hi = totals[finite].max() if finite.any() else 1.0
+        arr = MarkerArray(markers=[Marker(action=Marker.DELETEALL)])
+        for i, cand in enumerate(rec.candidates):
+            st = cand.trajectory.sample(np.linspace(0, cand.trajectory.path_duration, 30))
+            m = Marker()
+            m.header.frame_id = "map"
+            m.ns = "candidates"
+            m.id = i
+            m.type = Marker.LINE_STRIP
+            m.action = Marker.ADD
+            m.pose.orientation.w = 1.0
+            m.scale.x = 0.05 if i == rec.chosen else 0.02
+            v = (totals[i] - lo) / (hi - lo) if finite[i] and hi > lo else 0.5
+            m.color = ColorRGBA(r=float(v), g=0.2, b=float(1 - v), a=1.0 if finite[i] else 0.4)
+            m.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in st.position]
+            arr.markers.append(m)
+        self.pub_cand.publish(arr)
+
+    def _publish_diagnostics(self) -> None:
+        rec = self.last_record
+        scores = rec.modality_scores() if rec is not None else {}
+        figures = {
+            "iteration": self.iteration,
+            "best_pi": float(rec.best_pi) if rec is not None else math.nan,
+            "pi_rgb": scores.get("rgb", math.nan),
+            "pi_depth": scores.get("depth", math.nan),
+            "pi_semantic": scores.get("semantic", math.nan),
+            "pi_occupancy": scores.get("occupancy", math.nan),
+            "low_count": rec.low_count if rec is not None else 0,
+            "terminated": self.terminated,
+            "planner": self.config.planner,
+            "state": self.state,
+            "fallbacks": self.fallbacks,
+            "errors": self.errors,
+        }
+        level = WARN if rec is not None and rec.warning else OK
+        message = rec.warning if rec is not None else ""
+        self.pub_diag.publish(
+            figures_to_diagnostics("ap_planner", figures, self._now_ns(), level, message)
+        )
+
+    # ------------------------------------------------------------------ helpers
+
+    def _error(self, text: str) -> None:
+        self.errors += 1
+        self.get_logger().error(text)
+
+    def _now_ns(self) -> int:
+        return int(self.get_clock().now().nanoseconds)
+
+    def _unique_ns(self) -> int:
+        self._last_id = max(self._now_ns(), self._last_id + 1)
+        return self._last_id
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the planner node until SIGINT/SIGTERM; ``--ros-args --params-file f.yaml`` works."""
+    return run_nodes([lambda ctx: PlannerNode(context=ctx)], argv=argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

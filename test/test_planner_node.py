@@ -1,0 +1,252 @@
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.ros
+
+MODS = ("rgb", "depth", "semantic", "occupancy")
+START = np.array([-1.0, 0.0, 1.5])
+
+
+def _room_grid():
+    from ap_msgs_py.occupancy import GridMap
+
+    data = np.zeros((30, 30), dtype=np.int8)
+    data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = 100
+    return GridMap(data, 0.2, np.array([-3.0, -3.0, 1.5]))
+
+
+class FakeSim:
+    """Odometry at START, 'succeeded' for the initial spin (id 0) and each trajectory it gets."""
+
+    def __init__(self, node, auto_succeed=True):
+        from action_msgs.msg import GoalStatus
+        from nav_msgs.msg import Odometry
+        from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+        from ap_msgs_py import topics
+        from ap_msgs_py.geometry import BodyState, state_to_odometry
+        from ap_msgs_py.runtime import qos
+        from ap_msgs_py.status import STATUS_SUCCEEDED, make_goal_status
+        from ap_msgs_py.trajectory import trajectory_id, trajectory_to_states
+
+        self.trajectories = []
+        self.status_pub = node.create_publisher(
+            GoalStatus, topics.TRAJECTORY_STATUS, qos("reliable")
+        )
+        odom_pub = node.create_publisher(Odometry, topics.ODOMETRY, qos("sensor"))
+        state = BodyState(START, np.array([0, 0, 0, 1.0]), np.zeros(3), np.zeros(3))
+        self.succeed = lambda tid: self.status_pub.publish(make_goal_status(tid, STATUS_SUCCEEDED))
+
+        def on_traj(msg):
+            self.trajectories.append((trajectory_id(msg), trajectory_to_states(msg)))
+            if auto_succeed:
+                self.succeed(trajectory_id(msg))
+
+        node.create_subscription(
+            MultiDOFJointTrajectory, topics.TRAJECTORY, on_traj, qos("reliable")
+        )
+        node.create_timer(
+            0.05, lambda: odom_pub.publish(state_to_odometry(state, 0, "map", "base_link"))
+        )
+        node.create_timer(0.2, lambda: None if self.trajectories else self.succeed(0))
+
+
+class FakeMapper:
+    """Latched occupancy, diagnostics, and render replies (info grows with x of the view)."""
+
+    def __init__(self, node, reply=True, spread=1.0):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PoseArray
+        from nav_msgs.msg import OccupancyGrid
+        from sensor_msgs.msg import PointCloud2
+
+        from ap_msgs_py import topics
+        from ap_msgs_py.diagnostics import diagnostics_to_figures, figures_to_diagnostics
+        from ap_msgs_py.geometry import pose_array_to_matrices
+        from ap_msgs_py.occupancy import grid_to_occupancy
+        from ap_msgs_py.point_cloud import array_to_cloud
+        from ap_msgs_py.runtime import qos
+
+        self.requests = []
+        self.planner_diag = []
+        self.steps = 10_000
+        occ = node.create_publisher(OccupancyGrid, topics.OCCUPANCY, qos("latched"))
+        occ.publish(grid_to_occupancy(_room_grid(), 0))
+        info_pub = node.create_publisher(PointCloud2, topics.RENDER_INFO, qos("reliable"))
+        diag_pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos("reliable"))
+        fields = [(c, "f4") for c in "xyz"] + [
+            (f"{m}_{k}", "f4") for m in MODS for k in ("marginal", "conditional")
+        ]
+
+        def on_views(msg):
+            self.requests.append(msg.header.stamp)
+            if not reply:
+                return
+            T = pose_array_to_matrices(msg)
+            arr = np.zeros(len(T), dtype=fields)
+            for i, c in enumerate("xyz"):
+                arr[c] = T[:, i, 3]
+            for m in MODS:
+                arr[f"{m}_conditional"] = 1.0
+                arr[f"{m}_marginal"] = 1.0 + spread * np.maximum(T[:, 0, 3] + 3.0, 0.0)
+            info_pub.publish(array_to_cloud(arr, msg.header.stamp, "map"))
+
+        def on_diag(msg):
+            figs = diagnostics_to_figures(msg)
+            if "ap_planner" in figs:
+                self.planner_diag.append(figs["ap_planner"])
+
+        node.create_subscription(PoseArray, topics.RENDER_VIEWS, on_views, qos("reliable"))
+        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diag, qos("reliable"))
+        node.create_timer(
+            0.1,
+            lambda: diag_pub.publish(
+                figures_to_diagnostics(
+                    "ap_mapper", {"steps_since_last_frame": self.steps, "train_steps": 1}
+                )
+            ),
+        )
+
+
+def _setup(ros_ctx, **params):
+    from rclpy.node import Node
+
+    from ap_msgs_py.runtime import parameters_from_dict
+    from ap_planner.node import PlannerNode
+
+    context, executor = ros_ctx
+    base = {"n_candidates": 3, "n_views": 4, "tick_period_s": 0.05, "seed": 1}
+    base.update(params)
+    planner = PlannerNode(context=context, parameter_overrides=parameters_from_dict(base))
+    helper = Node("fakes", context=context)
+    executor.add_node(planner)
+    executor.add_node(helper)
+    return planner, helper, executor
+
+
+def test_pi_planner_publishes_valid_trajectory_after_success(ros_ctx):
+    from ap_msgs_py.runtime import spin_until
+
+    planner, helper, ex = _setup(ros_ctx, wait_train_steps=50)
+    sim = FakeSim(helper)
+    mapper = FakeMapper(helper)
+    mapper.steps = 10  # not trained enough yet: the planner must wait
+    assert not spin_until(ex, lambda: len(sim.trajectories) > 0, 1.5)
+    mapper.steps = 100
+    assert spin_until(ex, lambda: len(sim.trajectories) >= 2, 20.0)
+    tid, states = sim.trajectories[0]
+    assert tid > 0 and len(mapper.requests) >= 3  # one render request per candidate
+    np.testing.assert_allclose(states.position[0], START, atol=1e-6)
+    np.testing.assert_allclose(states.velocity[0], 0.0, atol=1e-9)
+    np.testing.assert_allclose(states.velocity[-1], 0.0, atol=1e-6)
+    assert np.linalg.norm(states.velocity, axis=1).max() <= 0.5 * 1.01
+    assert states.yaw[-1] - states.yaw[0] == pytest.approx(4 * np.pi, abs=1e-6)
+    rec = planner.pi.history[0]
+    assert not rec.fallback and rec.chosen == int(np.argmax(rec.totals))
+    # The fake's information is spread * (x + 3) per view and modality; weights sum to 7.
+    truth = [7.0 * np.maximum(c.views[:, 0, 3] + 3.0, 0.0).mean() for c in rec.candidates]
+    np.testing.assert_allclose(rec.totals, truth, rtol=1e-5)
+    assert sim.trajectories[1][0] > tid
+    assert spin_until(ex, lambda: any(d["iteration"] == "2" for d in mapper.planner_diag), 3.0)
+    d = mapper.planner_diag[-1]
+    assert d["planner"] == "pi" and d["terminated"] == "false" and float(d["best_pi"]) > 0
+
+
+def test_render_timeout_retries_then_falls_back(ros_ctx):
+    from ap_msgs_py.runtime import spin_until
+
+    planner, helper, ex = _setup(ros_ctx, render_timeout_s=0.3, render_retries=1)
+    sim = FakeSim(helper)
+    mapper = FakeMapper(helper, reply=False)
+    assert spin_until(ex, lambda: len(sim.trajectories) > 0, 15.0)
+    assert len(mapper.requests) == 2  # first try + one retry, then fallback
+    rec = planner.pi.history[0]
+    assert rec.fallback and "random" in rec.warning
+    assert planner.fallbacks == 1
+
+
+def test_terminates_and_stops_publishing(ros_ctx):
+    from ap_msgs_py.runtime import spin_until
+
+    planner, helper, ex = _setup(ros_ctx, patience=2, threshold=0.15)
+    sim = FakeSim(helper)
+    mapper = FakeMapper(helper, spread=0.0)  # identical members: zero information
+    assert spin_until(ex, lambda: planner.terminated, 20.0)
+    assert spin_until(ex, lambda: any(d["terminated"] == "true" for d in mapper.planner_diag), 3.0)
+    n = len(sim.trajectories)
+    assert n == 1  # iteration 1 low (flown), iteration 2 low -> terminated, not published
+    spin_until(ex, lambda: False, 0.5)
+    assert len(sim.trajectories) == n
+    assert mapper.planner_diag[-1]["low_count"] == "2"
+
+
+def test_frontier_mode_plans_from_depth_images(ros_ctx):
+    from geometry_msgs.msg import PoseStamped
+    from sensor_msgs.msg import CameraInfo, Image
+
+    from ap_msgs_py import topics
+    from ap_msgs_py.camera import CameraModel, model_to_camera_info
+    from ap_msgs_py.geometry import matrix_to_pose_stamped
+    from ap_msgs_py.image import array_to_image
+    from ap_msgs_py.runtime import qos, spin_until
+    from ap_planner.planner import camera_poses
+
+    planner, helper, ex = _setup(ros_ctx, planner="frontier", max_range=2.5)
+    info_pub = helper.create_publisher(CameraInfo, topics.CAMERA_INFO, qos("latched"))
+    depth_pub = helper.create_publisher(Image, topics.DEPTH, qos("sensor"))
+    pose_pub = helper.create_publisher(PoseStamped, topics.CAMERA_POSE, qos("sensor"))
+    model = CameraModel.from_hfov(32, 24, np.pi / 2)
+    info_pub.publish(model_to_camera_info(model, 0, "camera"))
+    mapper = FakeMapper(helper)
+    spin_until(ex, lambda: planner.camera is not None and planner.baseline is not None, 5.0)
+    # An initial spin: 8 views, nothing hit within range (free up to 2.5 m).
+    for k in range(8):
+        stamp = 1_000 + k
+        T = camera_poses(START[None], [k * np.pi / 4])[0]
+        depth_pub.publish(array_to_image(np.full((24, 32), np.inf, np.float32), "32FC1", stamp))
+        pose_pub.publish(matrix_to_pose_stamped(T, stamp, "map"))
+    assert spin_until(ex, lambda: planner.baseline.observed.frames >= 8, 5.0)
+    sim = FakeSim(helper)
+    assert spin_until(ex, lambda: len(sim.trajectories) > 0, 15.0)
+    _, states = sim.trajectories[0]
+    goal = states.position[-1]
+    assert 1.5 < np.linalg.norm(goal[:2] - START[:2]) < 2.6  # at the edge of the seen disc
+    assert mapper.requests == []  # no rendering in the baselines
+
+
+def test_python_m_ap_planner_rejects_bad_parameter(ros_env, tmp_path):
+    params = tmp_path / "p.yaml"
+    params.write_text("ap_planner:\n  ros__parameters:\n    planner: nope\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "ap_planner", "--ros-args", "--params-file", str(params)],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
+    assert proc.returncode == 1 and "planner must be one of" in proc.stderr
+
+
+def test_python_m_ap_planner_exits_cleanly_on_sigint(ros_env):
+    import signal
+    import time
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "ap_planner", "--ros-args", "-p", "planner:=frequency"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 20
+        line = ""
+        while time.monotonic() < deadline and "ap_planner ready" not in line:
+            line = proc.stderr.readline()
+        assert "planner=frequency" in line
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
