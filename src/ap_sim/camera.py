@@ -17,7 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ap_sim.errors import SimError
-from ap_sim.scene import Scene
+from ap_sim.scene import Scene, apply_pattern
 
 LIGHT_DIRECTION = np.array([0.35, 0.55, 0.76])
 """Unit vector towards the directional light, world frame (mostly from above)."""
@@ -91,7 +91,9 @@ class RaycastCamera:
         u = (np.arange(self.width) + 0.5 - K[0, 2]) / K[0, 0]
         v = (np.arange(self.height) + 0.5 - K[1, 2]) / K[1, 1]
         gu, gv = np.meshgrid(u, v)
-        self._dirs_cam = np.stack([gu, gv, np.ones_like(gu)], axis=-1).reshape(-1, 3)
+        self._dirs_cam = (
+            np.stack([gu, gv, np.ones_like(gu)], axis=-1).reshape(-1, 3).astype(np.float32)
+        )
         self._raycaster = scene.raycaster
         # Row blocks: one per thread, but at least 2048 rays each.
         n_blocks = max(1, min(self._raycaster.threads, (self.width * self.height) // 2048))
@@ -100,6 +102,7 @@ class RaycastCamera:
         lam = np.abs(scene.face_normals @ light.astype(np.float32))
         # Two-sided Lambert (thin surfaces are seen from both sides).
         self._face_shade = (self.ambient + (1.0 - self.ambient) * lam).astype(np.float32)
+        self._shaded_face_color = scene.face_color * self._face_shade[:, None]
 
     @classmethod
     def from_hfov(
@@ -139,28 +142,35 @@ class RaycastCamera:
         semantic = np.empty((h, w), np.uint16)
         scene = self.scene
 
+        origin32 = origin.astype(np.float32)
+
         def block(i: int) -> None:
             r0, r1 = self._rows[i], self._rows[i + 1]
-            dirs = (self._dirs_cam[r0 * w : r1 * w] @ R.T).astype(np.float32)
-            hits = self._raycaster._run_block(
-                np.ascontiguousarray(np.broadcast_to(origin.astype(np.float32), dirs.shape)),
-                np.ascontiguousarray(dirs),
+            dirs = self._dirs_cam[r0 * w : r1 * w] @ R.T.astype(np.float32)
+            t, face, hu, hv = self._raycaster._run_block(
+                np.ascontiguousarray(np.broadcast_to(origin32, dirs.shape)), dirs
             )
-            t, face, hu, hv = hits
             depth[r0:r1] = t.reshape(r1 - r0, w)
-            hit = face >= 0
-            sem = np.zeros(len(face), np.uint16)
-            col = np.empty((len(face), 3), np.uint8)
-            col[:] = self.background
-            if np.any(hit):
-                f = face[hit]
-                sem[hit] = scene.face_class[f]
-                pts = origin + dirs[hit].astype(np.float64) * t[hit, None]
-                base = scene.surface_color(f, hu[hit], hv[hit], pts)
-                shaded = base * self._face_shade[f, None]
-                col[hit] = np.clip(shaded * 255.0 + 0.5, 0, 255).astype(np.uint8)
+            miss = face < 0
+            any_miss = bool(miss.any())
+            fc = np.maximum(face, 0) if any_miss else face
+            t_hit = np.where(miss, np.float32(0.0), t) if any_miss else t
+            sem = scene.face_class[fc]
+            if scene.vertex_color is None:
+                base = self._shaded_face_color[fc]
+            else:
+                base = scene.base_color(fc, hu, hv) * self._face_shade[fc, None]
+            pts = dirs * t_hit[:, None]
+            pts += origin32
+            col = apply_pattern(base, scene.face_pattern[fc], pts)
+            col *= 255.0
+            col += 0.5
+            rgb8 = col.astype(np.uint8)
+            if any_miss:
+                sem[miss] = 0
+                rgb8[miss] = self.background
             semantic[r0:r1] = sem.reshape(r1 - r0, w)
-            rgb[r0:r1] = col.reshape(r1 - r0, w, 3)
+            rgb[r0:r1] = rgb8.reshape(r1 - r0, w, 3)
 
         self._raycaster.map_blocks(block, len(self._rows) - 1)
         return Frame(rgb, depth, semantic)

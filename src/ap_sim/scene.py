@@ -10,7 +10,7 @@ hit point, so colour varies across a wall or a rug at centimetre scale.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 from typing import NamedTuple
 
 import numpy as np
@@ -241,6 +241,30 @@ class Scene:
                 return o
         raise SimError(f"scene '{self.name}' has no object with id {object_id}")
 
+    def base_color(
+        self,
+        face: npt.NDArray[np.integer],
+        u: npt.NDArray[np.floating],
+        v: npt.NDArray[np.floating],
+    ) -> npt.NDArray[np.float32]:
+        """Colour before the procedural pattern: interpolated vertex colour or face colour.
+
+        Args:
+            face: (N,) index of the hit face (all valid).
+            u: (N,) barycentric coordinate of the face's vertex 1.
+            v: (N,) barycentric coordinate of the face's vertex 2.
+
+        Returns:
+            (N, 3) float32 colour in [0, 1].
+        """
+        if self.vertex_color is None:
+            return self.face_color[face]
+        fv = self.faces[face]
+        u = np.asarray(u, np.float32)[:, None]
+        v = np.asarray(v, np.float32)[:, None]
+        vc = self.vertex_color
+        return (1.0 - u - v) * vc[fv[:, 0]] + u * vc[fv[:, 1]] + v * vc[fv[:, 2]]
+
     def surface_color(
         self,
         face: npt.NDArray[np.integer],
@@ -259,17 +283,7 @@ class Scene:
         Returns:
             (N, 3) float32 colour in [0, 1].
         """
-        if self.vertex_color is not None:
-            fv = self.faces[face]
-            w0 = (1.0 - u - v)[:, None]
-            base = (
-                w0 * self.vertex_color[fv[:, 0]]
-                + u[:, None] * self.vertex_color[fv[:, 1]]
-                + v[:, None] * self.vertex_color[fv[:, 2]]
-            ).astype(np.float32)
-        else:
-            base = self.face_color[face]
-        return apply_pattern(base, self.face_pattern[face], points)
+        return apply_pattern(self.base_color(face, u, v), self.face_pattern[face], points)
 
     def free_space(
         self,
@@ -314,6 +328,18 @@ class Scene:
         return grid._replace(free=(clear & inside).reshape(h, w))
 
 
+_LUT_BITS = 6
+_LUT_N = 1 << _LUT_BITS
+"""Pattern tables are periodic lattices of 64^3 cells."""
+_FINE_CELL = 0.005
+"""Cell of the fine pattern table, metres (period 64 x 5 mm = 32 cm)."""
+_COARSE_CELL = 0.08
+"""Cell of the coarse brightness table, metres (period 64 x 8 cm = 5.12 m)."""
+_PERIOD = _LUT_N * _FINE_CELL
+_COARSE_STRENGTH = np.array([0.0, 0.16, 0.12, 0.10, 0.14, 0.10], np.float32)
+"""Depth of the coarse (8 cm to metres) brightness variation per pattern kind."""
+
+
 def _hash01(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray, salt: int) -> np.ndarray:
     """Deterministic hash of integer lattice points to [0, 1)."""
     h = (
@@ -327,9 +353,71 @@ def _hash01(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray, salt: int) -> np.nda
     return (h & 0xFFFFFF).astype(np.float32) / np.float32(0x1000000)
 
 
-def _cell_noise(p: np.ndarray, scale: float, salt: int) -> np.ndarray:
-    q = np.floor(p / scale).astype(np.int64)
+def _cell_noise(p: np.ndarray, scale: float, salt: int, period: float) -> np.ndarray:
+    """Value noise on cells of ``scale`` metres, periodic with ``period`` (a multiple)."""
+    n = int(round(period / scale))
+    q = np.floor(p / scale + 1e-6).astype(np.int64) % n
     return _hash01(q[:, 0], q[:, 1], q[:, 2], salt)
+
+
+def _pattern_factors(kind: int, q: np.ndarray) -> np.ndarray:
+    """RGB colour factors of one pattern at points of one period cube (N, 3) -> (N, 3)."""
+    n = len(q)
+    P = _PERIOD
+    two_pi = np.float32(2 * np.pi)
+    x, y, z = q[:, 0], q[:, 1], q[:, 2]
+    rgb = np.ones((n, 3), np.float32)
+    if kind == PATTERN_PLASTER:
+        f = (
+            0.10 * (_cell_noise(q, 0.005, 1, P) - 0.5)
+            + 0.14 * (_cell_noise(q, 0.02, 2, P) - 0.5)
+            + 0.12 * (_cell_noise(q, 0.08, 3, P) - 0.5)
+        )
+        rgb *= (1.0 + f)[:, None]
+    elif kind == PATTERN_WOOD:
+        s = x + 0.6 * y + 0.2 * z
+        warp = 0.004 * np.sin(two_pi * (3 * y + x) / P)
+        grain = 0.5 + 0.5 * np.sin(two_pi * (s + warp) / 0.016)
+        plank = _cell_noise(np.stack([np.zeros_like(x), y, z], 1), 0.16, 4, P)
+        f = 0.18 * (grain - 0.5) + 0.16 * (plank - 0.5)
+        rgb *= (1.0 + f)[:, None]
+    elif kind == PATTERN_TILES:
+        d = [np.minimum(np.mod(c, P), P - np.mod(c, P)) for c in (x, y, z)]
+        grout = (d[0] < 0.004) | (d[1] < 0.004)
+        speck = _cell_noise(q, 0.01, 6, P) - 0.5
+        rgb *= (1.0 + 0.1 * speck)[:, None]
+        rgb[grout] *= 0.45
+    elif kind == PATTERN_FABRIC:
+        a = np.sin(two_pi * (x + z) / 0.01)
+        b = np.sin(two_pi * (y - z) / 0.01)
+        f = 0.08 * a * b + 0.12 * (_cell_noise(q, 0.04, 7, P) - 0.5)
+        rgb *= (1.0 + f)[:, None]
+    elif kind == PATTERN_RUG:
+        r = np.maximum(np.abs(x - P / 2), np.abs(y - P / 2))
+        band = np.floor(r / 0.04).astype(np.int64) % 3
+        shift = np.array([[1.0, 1.0, 1.0], [1.25, 0.8, 0.7], [0.7, 0.9, 1.3]], np.float32)
+        weave = 0.08 * np.sin(two_pi * x / 0.01) * np.sin(two_pi * y / 0.01)
+        rgb *= shift[band] * (1.0 + weave)[:, None]
+    return rgb.astype(np.float32)
+
+
+@lru_cache(maxsize=1)
+def _pattern_tables() -> tuple[np.ndarray, np.ndarray]:
+    """The fine RGB factor table (N_PATTERNS * 64^3, 3) and the coarse one (64^3,)."""
+    g = (np.arange(_LUT_N) + 0.5) * _FINE_CELL
+    gx, gy, gz = np.meshgrid(g, g, g, indexing="ij")
+    q = np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1)
+    fine = np.concatenate([_pattern_factors(k, q) for k in range(N_PATTERNS)])
+    c = (np.arange(_LUT_N) + 0.5) * _COARSE_CELL
+    cx, cy, cz = np.meshgrid(c, c, c, indexing="ij")
+    cq = np.stack([cx.ravel(), cy.ravel(), cz.ravel()], axis=1)
+    coarse = _cell_noise(cq, _COARSE_CELL, 11, _LUT_N * _COARSE_CELL) - np.float32(0.5)
+    return fine, coarse.astype(np.float32)
+
+
+def _lattice_index(points: np.ndarray, cell: float) -> np.ndarray:
+    q = np.floor(points * np.float32(1.0 / cell)).astype(np.int32) & (_LUT_N - 1)
+    return (q[:, 0] << (2 * _LUT_BITS)) | (q[:, 1] << _LUT_BITS) | q[:, 2]
 
 
 def apply_pattern(
@@ -339,6 +427,10 @@ def apply_pattern(
 ) -> npt.NDArray[np.float32]:
     """Modulate base colours by a deterministic procedural pattern at 3-D points.
 
+    The patterns are tabulated once on a periodic 5 mm lattice (period 32 cm) and
+    modulated by coarse 8 cm value noise (period 5.12 m), so evaluating them costs two
+    table look-ups per point.
+
     Args:
         base: (N, 3) base colours in [0, 1].
         pattern: (N,) pattern kind per point (``PATTERN_*``).
@@ -347,54 +439,17 @@ def apply_pattern(
     Returns:
         (N, 3) float32 colours in [0, 1].
     """
-    out = np.array(base, dtype=np.float32, copy=True)
-    p = np.asarray(points, dtype=np.float64)
-    for kind in np.unique(pattern):
-        if kind == PATTERN_FLAT:
-            continue
-        m = pattern == kind
-        q = p[m]
-        col = out[m]
-        if kind == PATTERN_PLASTER:
-            f = (
-                0.10 * (_cell_noise(q, 0.01, 1) - 0.5)
-                + 0.14 * (_cell_noise(q, 0.03, 2) - 0.5)
-                + 0.10 * (_cell_noise(q, 0.08, 3) - 0.5)
-            )
-            col = col * (1.0 + f)[:, None]
-        elif kind == PATTERN_WOOD:
-            s = q[:, 0] + 0.6 * q[:, 1] + 0.2 * q[:, 2]
-            warp = 0.004 * np.sin(q[:, 1] * 17.0 + q[:, 0] * 3.0)
-            grain = 0.5 + 0.5 * np.sin(2 * np.pi * (s + warp) / 0.015)
-            plank = _cell_noise(np.stack([q[:, 0] * 0.0, q[:, 1], q[:, 2]], 1), 0.15, 4)
-            f = 0.18 * (grain - 0.5) + 0.16 * (plank - 0.5)
-            col = col * (1.0 + f.astype(np.float32))[:, None]
-        elif kind == PATTERN_TILES:
-            tile = 0.3
-            fx = np.mod(q[:, 0], tile)
-            fy = np.mod(q[:, 1], tile)
-            fz = np.mod(q[:, 2], tile)
-            grout = (np.minimum(fx, tile - fx) < 0.004) | (np.minimum(fy, tile - fy) < 0.004)
-            grout |= (np.minimum(fz, tile - fz) < 0.004) & (np.abs(q[:, 2]) > 0.01)
-            tint = _cell_noise(q, tile, 5) - 0.5
-            speck = _cell_noise(q, 0.008, 6) - 0.5
-            f = 0.14 * tint + 0.08 * speck
-            col = col * (1.0 + f)[:, None]
-            col[grout] *= 0.45
-        elif kind == PATTERN_FABRIC:
-            a = np.sin(2 * np.pi * (q[:, 0] + q[:, 2]) / 0.006)
-            b = np.sin(2 * np.pi * (q[:, 1] - q[:, 2]) / 0.006)
-            f = 0.07 * a * b + 0.12 * (_cell_noise(q, 0.04, 7) - 0.5)
-            col = col * (1.0 + f.astype(np.float32))[:, None]
-        elif kind == PATTERN_RUG:
-            r = np.maximum(np.abs(np.mod(q[:, 0], 1.2) - 0.6), np.abs(np.mod(q[:, 1], 1.2) - 0.6))
-            band = np.floor(r / 0.08).astype(np.int64) % 3
-            shift = np.array([[1.0, 1.0, 1.0], [1.25, 0.8, 0.7], [0.7, 0.9, 1.3]], np.float32)
-            weave = 0.08 * np.sin(2 * np.pi * q[:, 0] / 0.005)
-            weave = weave * np.sin(2 * np.pi * q[:, 1] / 0.005)
-            col = col * shift[band] * (1.0 + weave.astype(np.float32))[:, None]
-        out[m] = col
-    return np.clip(out, 0.0, 1.0)
+    base = np.asarray(base, dtype=np.float32)
+    kind = np.asarray(pattern, dtype=np.int32)
+    if len(kind) == 0 or not kind.any():
+        return np.clip(base, 0.0, 1.0)
+    fine, coarse = _pattern_tables()
+    p = np.asarray(points, dtype=np.float32)
+    idx = _lattice_index(p, _FINE_CELL) + (kind << (3 * _LUT_BITS))
+    out = base * fine[idx]
+    out *= (1.0 + _COARSE_STRENGTH[kind] * coarse[_lattice_index(p, _COARSE_CELL)])[:, None]
+    np.clip(out, 0.0, 1.0, out=out)
+    return out
 
 
 def make_object(
