@@ -1,0 +1,195 @@
+"""Configuration of the mapper: one flat frozen dataclass (every field is a ROS parameter)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ap_mapper.errors import MapperError
+
+
+@dataclass(frozen=True)
+class MapperConfig:
+    """Everything the mapper core and node need; flat so each field is one ROS parameter."""
+
+    bounds_min: tuple[float, float, float] = (-5.0, -5.0, -0.2)
+    """Scene bounds, lower corner (x, y, z) in `map`, metres."""
+    bounds_max: tuple[float, float, float] = (5.0, 5.0, 3.0)
+    """Scene bounds, upper corner (x, y, z) in `map`, metres."""
+    num_classes: int = 32
+    """Number of semantic classes (ids 0..num_classes-1; larger ids are ignored in training)."""
+    train_width: int = 160
+    """Keyframe width in pixels (incoming frames are downsampled to it)."""
+    train_height: int = 120
+    """Keyframe height in pixels."""
+    render_width: int = 32
+    """Width of the views rendered for the planner's information requests, pixels."""
+    render_height: int = 24
+    """Height of the views rendered for the planner's information requests, pixels."""
+    image_width: int = 160
+    """Width of the images answered on /mapper/render/image/*, pixels."""
+    image_height: int = 120
+    """Height of the images answered on /mapper/render/image/*, pixels."""
+    max_views: int = 400
+    """Maximum number of poses in one render request; larger requests are dropped."""
+    view_batch: int = 40
+    """Views rendered together in one chunk (bounds memory)."""
+    max_keyframes: int = 500
+    """Keyframe store capacity; when full a random older frame is replaced."""
+    recent_frames: int = 4
+    """Size of the window of newest keyframes the 'recent' half of each batch is drawn from."""
+    recent_fraction: float = 0.5
+    """Fraction of the rays of a batch drawn from the recent window (rest: all keyframes)."""
+    flight_height: float = 1.5
+    """Height of the 2-D occupancy slice for the planner, metres."""
+    voxel_size: float = 0.2
+    """Edge of the occupancy / observed voxels, metres."""
+    hash_levels: int = 1
+    """Number of hash-grid levels (the paper uses one)."""
+    hash_features: int = 8
+    """Features per hash-grid level."""
+    hash_log2_table: int = 19
+    """log2 of the hash table size per level."""
+    hash_cell_size: float = 0.08
+    """Cell edge of the coarsest hash-grid level, metres."""
+    hash_level_scale: float = 2.0
+    """Each finer level divides the cell edge by this factor."""
+    density_hidden: int = 128
+    """Hidden units of the density MLP of the large member (two hidden layers)."""
+    head_hidden: int = 64
+    """Hidden units of the colour and class heads of the large member."""
+    geo_features: int = 15
+    """Geometry features passed from the density MLP to the heads."""
+    member_widths: tuple[float, ...] = (1.0, 0.5)
+    """Width multiplier of each ensemble member (the paper: one large, one half width)."""
+    train_rays: int = 1024
+    """Rays per training step and member."""
+    train_samples: int = 24
+    """Fixed number of samples per ray in training."""
+    render_samples: int = 24
+    """Fixed number of samples per ray when rendering."""
+    min_step: float = 0.04
+    """Smallest spacing of samples along a ray, metres (in occupied space)."""
+    near: float = 0.05
+    """Near plane along the ray, metres."""
+    far: float = 12.0
+    """Far limit along the ray, metres."""
+    transmittance_eps: float = 1e-3
+    """Early termination: samples after the transmittance fell below this get no weight."""
+    lr_grid: float = 1e-2
+    """Adam learning rate of the hash tables."""
+    lr_mlp: float = 2e-3
+    """Adam learning rate of the MLPs."""
+    loss_rgb: float = 1.0
+    """Weight of the L1 colour loss (colour in [0, 1]; typical 0.05-0.3)."""
+    loss_depth: float = 0.3
+    """Weight of the L1 depth loss (metres; typical 0.1-1) on pixels with finite depth."""
+    loss_semantic: float = 0.1
+    """Weight of the class cross-entropy (nats; typical 0.3-3.5)."""
+    occ_ema: float = 0.95
+    """EMA decay of the occupancy grid's density estimate per update."""
+    occ_threshold: float = 0.01
+    """A voxel is occupied when density * min_step exceeds this (nerfacc's threshold)."""
+    occ_update_every: int = 16
+    """Training steps between occupancy-grid updates."""
+    occ_warmup_steps: int = 256
+    """During the first steps every voxel is re-evaluated at each update."""
+    occ_update_cells: int = 16384
+    """Voxels evaluated per update after warm-up (half random, half currently occupied)."""
+    observed_stride: int = 2
+    """Pixel stride of the depth rays that mark voxels as observed."""
+    max_depth: float = 8.0
+    """Rays with infinite depth mark voxels observed-free up to this range, metres."""
+    min_rgb_var: float = 1e-4
+    """Variance floor of the rendered colour (per channel), for finite entropies."""
+    min_depth_var: float = 1e-4
+    """Variance floor of the rendered depth, m^2."""
+    checkpoint_path: str = ""
+    """File for checkpoints ('' = no periodic checkpoints, service still needs a path)."""
+    checkpoint_period_s: float = 0.0
+    """Seconds between periodic checkpoints (0 = only on request)."""
+    resume: bool = False
+    """Load checkpoint_path at start when it exists."""
+    num_threads: int = 2
+    """torch intra-op threads."""
+    device: str = "auto"
+    """'auto' (CUDA when available), 'cpu' or 'cuda[:n]'."""
+    seed: int = 0
+    """Seed of torch and numpy generators."""
+    publish_period_s: float = 1.0
+    """Seconds between /mapper/occupancy and /mapper/voxels publications."""
+    diagnostics_period_s: float = 0.5
+    """Seconds between /diagnostics publications."""
+    train_enabled: bool = True
+    """Run the training thread (False: only ingest and render, e.g. for evaluation)."""
+    frame_id: str = "map"
+    """Frame id of the mapper's outputs (occupancy, voxels)."""
+
+    def __post_init__(self) -> None:
+        """Validate values; raise MapperError naming the field."""
+        lo, hi = self.bounds_min, self.bounds_max
+        if len(lo) != 3 or len(hi) != 3:
+            raise MapperError(f"bounds_min/bounds_max need 3 values, got {lo} and {hi}")
+        pairs = zip(lo, hi, strict=True)
+        if not all(math.isfinite(a) and math.isfinite(b) and b > a for a, b in pairs):
+            raise MapperError(f"bounds_max must exceed bounds_min on each axis, got {lo}, {hi}")
+        positive_ints = (
+            "num_classes", "train_width", "train_height", "render_width", "render_height",
+            "image_width", "image_height", "max_views", "view_batch", "max_keyframes",
+            "recent_frames", "hash_levels", "hash_features", "density_hidden", "head_hidden",
+            "geo_features", "train_rays", "train_samples", "render_samples", "occ_update_every",
+            "occ_update_cells", "observed_stride", "num_threads",
+        )
+        for name in positive_ints:
+            if int(getattr(self, name)) < 1:
+                raise MapperError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.num_classes < 2:
+            raise MapperError(f"num_classes must be >= 2, got {self.num_classes}")
+        if not 10 <= self.hash_log2_table <= 24:
+            raise MapperError(f"hash_log2_table must be in [10, 24], got {self.hash_log2_table}")
+        positive_floats = (
+            "voxel_size", "hash_cell_size", "min_step", "near", "lr_grid", "lr_mlp",
+            "max_depth", "min_rgb_var", "min_depth_var", "publish_period_s",
+            "diagnostics_period_s",
+        )
+        for name in positive_floats:
+            value = float(getattr(self, name))
+            if not (math.isfinite(value) and value > 0):
+                raise MapperError(f"{name} must be a positive number, got {value}")
+        if self.far <= self.near:
+            raise MapperError(f"far ({self.far}) must exceed near ({self.near})")
+        if self.hash_level_scale < 1.0:
+            raise MapperError(f"hash_level_scale must be >= 1, got {self.hash_level_scale}")
+        if not self.member_widths or any(w <= 0 for w in self.member_widths):
+            raise MapperError(f"member_widths must be positive, got {self.member_widths}")
+        if not 0.0 <= self.recent_fraction <= 1.0:
+            raise MapperError(f"recent_fraction must be in [0, 1], got {self.recent_fraction}")
+        if not 0.0 < self.occ_ema < 1.0:
+            raise MapperError(f"occ_ema must be in (0, 1), got {self.occ_ema}")
+        if not 0.0 < self.transmittance_eps < 1.0:
+            raise MapperError(
+                f"transmittance_eps must be in (0, 1), got {self.transmittance_eps}"
+            )
+        for name in ("loss_rgb", "loss_depth", "loss_semantic", "occ_threshold",
+                     "checkpoint_period_s", "occ_warmup_steps"):
+            if float(getattr(self, name)) < 0:
+                raise MapperError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.device != "auto" and not (
+            self.device == "cpu" or self.device.startswith("cuda")
+        ):
+            raise MapperError(f"device must be 'auto', 'cpu' or 'cuda[:n]', got {self.device!r}")
+        if self.resume and not self.checkpoint_path:
+            raise MapperError("resume=True needs a checkpoint_path")
+        if not self.frame_id:
+            raise MapperError("frame_id must not be empty")
+
+
+def resolve_device(name: str) -> str:
+    """Map the config's device string to a torch device string ('auto' -> cuda if present)."""
+    import torch
+
+    if name == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise MapperError(f"device {name!r} requested but CUDA is not available")
+    return name

@@ -1,0 +1,113 @@
+"""Semantic NeRF field: hash grid -> density MLP -> colour head (with view) and class head."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+from torch import Tensor, nn
+
+from ap_mapper.config import MapperConfig
+from ap_mapper.hashgrid import HashGrid
+
+
+class FieldOutput(NamedTuple):
+    """Field values at N points."""
+
+    density: Tensor
+    """(N,) volume density, 1/m."""
+    rgb: Tensor
+    """(N, 3) colour in [0, 1]."""
+    logits: Tensor
+    """(N, C) class logits."""
+
+
+def sh_encode(d: Tensor) -> Tensor:
+    """Real spherical harmonics up to degree 2 of unit directions.
+
+    Args:
+        d: (N, 3) unit directions.
+
+    Returns:
+        (N, 9) SH basis values.
+    """
+    x, y, z = d.unbind(-1)
+    return torch.stack(
+        [
+            torch.full_like(x, 0.28209479177387814),
+            -0.48860251190291987 * y,
+            0.48860251190291987 * z,
+            -0.48860251190291987 * x,
+            1.0925484305920792 * x * y,
+            -1.0925484305920792 * y * z,
+            0.94617469575755997 * z * z - 0.31539156525252005,
+            -1.0925484305920792 * x * z,
+            0.54627421529603959 * (x * x - y * y),
+        ],
+        dim=-1,
+    )
+
+
+class SemanticField(nn.Module):
+    """One ensemble member: density MLP of two hidden layers, colour and class heads.
+
+    `width` multiplies the hidden widths (1.0: 128 / 64 units; 0.5: the half-width member).
+    """
+
+    def __init__(self, cfg: MapperConfig, width: float = 1.0) -> None:
+        super().__init__()
+        self.width = float(width)
+        self.num_classes = cfg.num_classes
+        self.encoding = HashGrid(
+            cfg.bounds_min, cfg.bounds_max, n_levels=cfg.hash_levels,
+            n_features=cfg.hash_features, log2_table=cfg.hash_log2_table,
+            cell_size=cfg.hash_cell_size, level_scale=cfg.hash_level_scale,
+        )
+        hidden = max(4, round(cfg.density_hidden * width))
+        head = max(4, round(cfg.head_hidden * width))
+        self.geo_features = cfg.geo_features
+        self.density_mlp = nn.Sequential(
+            nn.Linear(self.encoding.out_dim, hidden), nn.ReLU(inplace=True),
+            nn.Linear(hidden, hidden), nn.ReLU(inplace=True),
+            nn.Linear(hidden, 1 + cfg.geo_features),
+        )
+        self.color_head = nn.Sequential(
+            nn.Linear(cfg.geo_features + 9, head), nn.ReLU(inplace=True), nn.Linear(head, 3),
+        )
+        self.class_head = nn.Sequential(
+            nn.Linear(cfg.geo_features, head), nn.ReLU(inplace=True),
+            nn.Linear(head, cfg.num_classes),
+        )
+
+    def density(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """Density and geometry features.
+
+        Args:
+            x: (N, 3) world points, metres.
+
+        Returns:
+            density (N,) 1/m and geometry features (N, G).
+        """
+        h = self.density_mlp(self.encoding(x))
+        # Truncated exponential with a negative bias: a fresh field is thin (~0.37 / m).
+        sigma = torch.exp(torch.clamp(h[:, 0] - 1.0, max=12.0))
+        return sigma, h[:, 1:]
+
+    def heads(self, geo: Tensor, d: Tensor) -> tuple[Tensor, Tensor]:
+        """Colour and class logits from geometry features and unit view directions.
+
+        Args:
+            geo: (N, G) geometry features.
+            d: (N, 3) unit view directions.
+
+        Returns:
+            rgb (N, 3) in [0, 1] and logits (N, C).
+        """
+        rgb = torch.sigmoid(self.color_head(torch.cat([geo, sh_encode(d)], dim=-1)))
+        return rgb, self.class_head(geo)
+
+    def forward(self, x: Tensor, d: Tensor) -> FieldOutput:
+        """All field values at points x seen along unit directions d, both (N, 3)."""
+        sigma, geo = self.density(x)
+        rgb, logits = self.heads(geo, d)
+        return FieldOutput(sigma, rgb, logits)

@@ -1,0 +1,157 @@
+"""Predictive-information quantities of the ensemble for candidate views.
+
+For each pixel and modality: the entropy of the ensemble mixture (marginal) and the mean of
+the members' entropies (conditional); their difference is the mutual information the
+planner scores. Colour and depth use Gaussians whose mixture variance follows the law of total
+variance (mean of the members' variances + variance of their means); classes are categorical
+(entropy of the mean distribution vs mean entropy); occupancy is Bernoulli on the
+termination probability. All entropies in nats; per-view values are pixel means.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from ap_mapper.rendering import RenderOutput
+
+MODALITIES = ("rgb", "depth", "semantic", "occupancy")
+_LOG_2PIE = math.log(2 * math.pi * math.e)
+
+
+class PixelEntropies(NamedTuple):
+    """Per-pixel entropies, each (..., ) over the leading shape of the renders (nats)."""
+
+    rgb_marginal: Tensor
+    rgb_conditional: Tensor
+    depth_marginal: Tensor
+    depth_conditional: Tensor
+    semantic_marginal: Tensor
+    semantic_conditional: Tensor
+    occupancy_marginal: Tensor
+    occupancy_conditional: Tensor
+
+
+class ViewInformation(NamedTuple):
+    """Per-view entropies (B,) float64 arrays in nats, and optionally per-pixel maps."""
+
+    rgb_marginal: np.ndarray
+    rgb_conditional: np.ndarray
+    depth_marginal: np.ndarray
+    depth_conditional: np.ndarray
+    semantic_marginal: np.ndarray
+    semantic_conditional: np.ndarray
+    occupancy_marginal: np.ndarray
+    occupancy_conditional: np.ndarray
+    maps: PixelEntropies | None
+    """(B, H, W) per-pixel maps when requested, else None."""
+
+    def information(self, modality: str) -> np.ndarray:
+        """(B,) marginal minus conditional entropy of a modality (predictive information)."""
+        if modality not in MODALITIES:
+            raise ValueError(f"modality must be one of {MODALITIES}, got {modality!r}")
+        return getattr(self, f"{modality}_marginal") - getattr(self, f"{modality}_conditional")
+
+
+def _gaussian_entropy(var: Tensor) -> Tensor:
+    return 0.5 * (_LOG_2PIE + torch.log(var))
+
+
+def _categorical_entropy(p: Tensor) -> Tensor:
+    p = p.clamp(min=1e-12)
+    return -(p * torch.log(p)).sum(dim=-1)
+
+
+def _bernoulli_entropy(p: Tensor) -> Tensor:
+    p = p.clamp(1e-6, 1 - 1e-6)
+    return -(p * torch.log(p) + (1 - p) * torch.log(1 - p))
+
+
+def pixel_entropies(
+    renders: RenderOutput, *, min_rgb_var: float = 1e-4, min_depth_var: float = 1e-4
+) -> PixelEntropies:
+    """Mixture and mean member entropies per pixel.
+
+    Args:
+        renders: RenderOutput with a leading member axis M: rgb (M, ..., 3), depth (M, ...),
+            semantic (M, ..., C), rgb_var (M, ..., 3), depth_var (M, ...), opacity (M, ...).
+        min_rgb_var: variance floor per colour channel.
+        min_depth_var: depth variance floor, m^2.
+
+    Returns:
+        PixelEntropies with the leading shape (...) (members reduced).
+    """
+    rgb_var = renders.rgb_var.double() + min_rgb_var  # (M, ..., 3)
+    rgb_mean = renders.rgb.double()
+    mix_rgb_var = rgb_var.mean(0) + rgb_mean.var(0, unbiased=False)
+    rgb_m = _gaussian_entropy(mix_rgb_var).sum(-1)
+    rgb_c = _gaussian_entropy(rgb_var).sum(-1).mean(0)
+    d_var = renders.depth_var.double() + min_depth_var
+    d_mean = renders.depth.double()
+    mix_d_var = d_var.mean(0) + d_mean.var(0, unbiased=False)
+    depth_m = _gaussian_entropy(mix_d_var)
+    depth_c = _gaussian_entropy(d_var).mean(0)
+    p = renders.semantic.double()
+    sem_m = _categorical_entropy(p.mean(0))
+    sem_c = _categorical_entropy(p).mean(0)
+    o = renders.opacity.double()
+    occ_m = _bernoulli_entropy(o.mean(0))
+    occ_c = _bernoulli_entropy(o).mean(0)
+    return PixelEntropies(rgb_m, rgb_c, depth_m, depth_c, sem_m, sem_c, occ_m, occ_c)
+
+
+def view_information(
+    renders: RenderOutput,
+    *,
+    keep_maps: bool = False,
+    min_rgb_var: float = 1e-4,
+    min_depth_var: float = 1e-4,
+) -> ViewInformation:
+    """Per-view entropies from renders of shape (M, B, H, W, ...) (see Ensemble.render_views).
+
+    Args:
+        renders: member renders of B views.
+        keep_maps: also return the (B, H, W) per-pixel maps.
+        min_rgb_var: variance floor per colour channel.
+        min_depth_var: depth variance floor, m^2.
+
+    Returns:
+        ViewInformation.
+    """
+    maps = pixel_entropies(renders, min_rgb_var=min_rgb_var, min_depth_var=min_depth_var)
+    means = [m.flatten(1).mean(dim=1).numpy() for m in maps]
+    return ViewInformation(*means, maps=maps if keep_maps else None)
+
+
+def render_information(
+    trainer_or_ensemble: object,
+    T_world_cam: np.ndarray,
+    width: int,
+    height: int,
+    K: np.ndarray,
+    *,
+    keep_maps: bool = False,
+) -> ViewInformation:
+    """Render B poses with every member and compute their entropies.
+
+    Args:
+        trainer_or_ensemble: a Trainer (renders under its lock) or an Ensemble.
+        T_world_cam: (B, 4, 4) poses.
+        width: render width, pixels.
+        height: render height, pixels.
+        K: (3, 3) intrinsics at that resolution.
+        keep_maps: keep per-pixel maps.
+
+    Returns:
+        ViewInformation for the B views.
+    """
+    renders = trainer_or_ensemble.render_views(T_world_cam, width, height, K)
+    cfg = trainer_or_ensemble.cfg
+    return view_information(
+        renders, keep_maps=keep_maps, min_rgb_var=cfg.min_rgb_var,
+        min_depth_var=cfg.min_depth_var,
+    )

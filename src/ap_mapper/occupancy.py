@@ -1,0 +1,173 @@
+"""Voxel grids over the scene bounds: density-occupancy (EMA, nerfacc-style) and observed."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import torch
+from torch import Tensor, nn
+
+from ap_mapper.errors import MapperError
+
+
+class VoxelIndexer(nn.Module):
+    """Maps world points to voxel indices of a regular grid over axis-aligned bounds."""
+
+    def __init__(
+        self, bounds_min: Sequence[float], bounds_max: Sequence[float], voxel_size: float
+    ) -> None:
+        super().__init__()
+        if voxel_size <= 0:
+            raise MapperError(f"voxel_size must be positive, got {voxel_size}")
+        lo = torch.tensor(bounds_min, dtype=torch.float32)
+        hi = torch.tensor(bounds_max, dtype=torch.float32)
+        shape = torch.ceil((hi - lo) / voxel_size - 1e-6).long().clamp(min=1)
+        self.voxel_size = float(voxel_size)
+        self.shape = tuple(int(s) for s in shape)
+        self.register_buffer("bounds_min", lo)
+        self.register_buffer("bounds_max", lo + shape.float() * voxel_size)
+
+    @property
+    def n_cells(self) -> int:
+        """Number of voxels."""
+        return self.shape[0] * self.shape[1] * self.shape[2]
+
+    def flat_index(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """Flat voxel index of points and whether they lie inside the grid.
+
+        Args:
+            x: (..., 3) world points, metres.
+
+        Returns:
+            index (...,) int64 (clamped into the grid) and inside (...,) bool.
+        """
+        ijk = torch.floor((x - self.bounds_min) / self.voxel_size).long()
+        shape = torch.tensor(self.shape, device=x.device)
+        inside = ((ijk >= 0) & (ijk < shape)).all(dim=-1)
+        ijk = torch.minimum(ijk.clamp(min=0), shape - 1)
+        return (ijk[..., 0] * shape[1] + ijk[..., 1]) * shape[2] + ijk[..., 2], inside
+
+    def centers(self) -> Tensor:
+        """(n_cells, 3) voxel centres in flat-index order, metres."""
+        axes = [
+            self.bounds_min[a] + (torch.arange(self.shape[a], device=self.bounds_min.device) + 0.5)
+            * self.voxel_size
+            for a in range(3)
+        ]
+        grid = torch.stack(torch.meshgrid(*axes, indexing="ij"), dim=-1)
+        return grid.reshape(-1, 3)
+
+
+class OccupancyGrid(VoxelIndexer):
+    """Density-occupancy grid of one ensemble member, updated like nerfacc's OccGridEstimator.
+
+    `density` holds an EMA-max estimate of the member's density per voxel (1/m); a voxel is
+    occupied when `density * ref_step > threshold`. A fresh grid is all occupied.
+    """
+
+    def __init__(
+        self,
+        bounds_min: Sequence[float],
+        bounds_max: Sequence[float],
+        voxel_size: float,
+        *,
+        ref_step: float,
+        threshold: float = 0.01,
+        ema_decay: float = 0.95,
+    ) -> None:
+        super().__init__(bounds_min, bounds_max, voxel_size)
+        self.ref_step = float(ref_step)
+        self.threshold = float(threshold)
+        self.ema_decay = float(ema_decay)
+        # Barely occupied before the first update: every voxel is sampled, and the coarse
+        # transmittance along a fresh grid stays high across the whole scene.
+        init = 1.5 * max(self.threshold, 1e-6) / self.ref_step
+        self.register_buffer("density", torch.full((self.n_cells,), init))
+        self.register_buffer("binary", torch.ones(self.n_cells, dtype=torch.bool))
+        self.register_buffer("updates", torch.zeros((), dtype=torch.long))
+
+    @torch.no_grad()
+    def update(
+        self,
+        density_fn: Callable[[Tensor], Tensor],
+        *,
+        warmup: bool,
+        n_cells: int,
+        generator: torch.Generator | None = None,
+    ) -> None:
+        """Re-evaluate the density at one random point in some voxels and refresh the grid.
+
+        Args:
+            density_fn: maps (M, 3) points to (M,) densities, 1/m.
+            warmup: evaluate every voxel (else n_cells: half random, half occupied).
+            n_cells: voxels per update after warm-up.
+            generator: random generator on the grid's device.
+        """
+        dev = self.density.device
+        if warmup or n_cells >= self.n_cells:
+            cells = torch.arange(self.n_cells, device=dev)
+        else:
+            half = max(1, n_cells // 2)
+            rand = torch.randint(0, self.n_cells, (half,), device=dev, generator=generator)
+            occupied = torch.nonzero(self.binary).squeeze(-1)
+            if occupied.numel() > 0:
+                pick = torch.randint(
+                    0, occupied.numel(), (half,), device=dev, generator=generator
+                )
+                cells = torch.unique(torch.cat([rand, occupied[pick]]))
+            else:
+                cells = rand.unique()
+        jitter = torch.rand(cells.numel(), 3, device=dev, generator=generator)
+        sz, sy = self.shape[2], self.shape[1]
+        ijk = torch.stack([cells // (sy * sz), (cells // sz) % sy, cells % sz], dim=-1)
+        x = self.bounds_min + (ijk.float() + jitter) * self.voxel_size
+        new = density_fn(x).float()
+        first = self.updates.item() == 0
+        old = self.density[cells]
+        self.density[cells] = new if first else torch.maximum(old * self.ema_decay, new)
+        self.binary.copy_(self.density * self.ref_step > self.threshold)
+        self.updates += 1
+
+    def occupied(self) -> Tensor:
+        """(X, Y, Z) bool occupancy."""
+        return self.binary.reshape(self.shape)
+
+
+class ObservedGrid(VoxelIndexer):
+    """Which voxels some observed depth ray has passed through or ended in (else unknown)."""
+
+    def __init__(
+        self, bounds_min: Sequence[float], bounds_max: Sequence[float], voxel_size: float
+    ) -> None:
+        super().__init__(bounds_min, bounds_max, voxel_size)
+        self.register_buffer("observed", torch.zeros(self.n_cells, dtype=torch.bool))
+        self.register_buffer("hits", torch.zeros(self.n_cells, dtype=torch.int32))
+
+    @torch.no_grad()
+    def integrate(
+        self, origins: Tensor, directions: Tensor, ranges: Tensor, hit: Tensor
+    ) -> None:
+        """Mark the voxels along observed rays.
+
+        Args:
+            origins: (R, 3) ray origins, metres.
+            directions: (R, 3) unit directions.
+            ranges: (R,) distance along each ray that was seen free, metres (finite).
+            hit: (R,) whether the ray ended on a surface at `ranges` (its voxel gets a hit).
+        """
+        if origins.shape[0] == 0:
+            return
+        step = self.voxel_size * 0.5
+        n = int(torch.ceil(ranges.max() / step).item()) + 1
+        t = torch.arange(n, device=origins.device, dtype=origins.dtype) * step  # (S,)
+        t = torch.minimum(t[None, :], ranges[:, None])  # (R, S)
+        pts = origins[:, None, :] + directions[:, None, :] * t[..., None]
+        idx, inside = self.flat_index(pts)
+        self.observed[idx[inside]] = True
+        end, end_inside = self.flat_index(origins + directions * ranges[:, None])
+        sel = hit & end_inside
+        self.hits.index_add_(0, end[sel], torch.ones_like(end[sel], dtype=torch.int32))
+
+    def grid(self) -> Tensor:
+        """(X, Y, Z) bool observed mask."""
+        return self.observed.reshape(self.shape)

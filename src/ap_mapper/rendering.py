@@ -1,0 +1,344 @@
+"""Stateless ray generation, occupancy-skipping sampling and volume rendering (nerfacc style).
+
+Shapes: R rays, S samples per ray (fixed, padded: invalid samples carry no weight), C classes.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple, Protocol
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from ap_mapper.errors import MapperError
+from ap_mapper.occupancy import OccupancyGrid
+
+_COARSE_EPS = 1e-4
+
+
+class Field(Protocol):
+    """What the renderer needs from a field (see ap_mapper.field.SemanticField)."""
+
+    num_classes: int
+
+    def density(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """(N, 3) points -> density (N,) and geometry features (N, G)."""
+
+    def heads(self, geo: Tensor, d: Tensor) -> tuple[Tensor, Tensor]:
+        """Geometry features (N, G), directions (N, 3) -> rgb (N, 3), logits (N, C)."""
+
+
+class Rays(NamedTuple):
+    """A bundle of R rays in `map`."""
+
+    origins: Tensor
+    """(R, 3) ray origins, metres."""
+    directions: Tensor
+    """(R, 3) unit directions."""
+    z_scale: Tensor
+    """(R,) optical-axis depth per metre along the ray (depth = t * z_scale)."""
+
+
+class Samples(NamedTuple):
+    """S samples on each of R rays."""
+
+    t: Tensor
+    """(R, S) distance of each sample from the origin, metres."""
+    delta: Tensor
+    """(R, S) length of the interval each sample represents, metres."""
+    valid: Tensor
+    """(R, S) bool; padding samples are False."""
+
+
+class RenderOutput(NamedTuple):
+    """Per-ray results of volume rendering."""
+
+    rgb: Tensor
+    """(R, 3) expected colour sum_i w_i c_i (black background)."""
+    depth: Tensor
+    """(R,) expected depth along the optical axis sum_i w_i d_i, metres (REP 118)."""
+    semantic: Tensor
+    """(R, C) class probabilities (accumulated sum_i w_i p_i, normalized by the opacity)."""
+    rgb_var: Tensor
+    """(R, 3) colour variance along the ray sum_i w_i (c_i - rgb)^2 (per channel)."""
+    depth_var: Tensor
+    """(R,) depth variance along the ray sum_i w_i (d_i - depth)^2, m^2."""
+    opacity: Tensor
+    """(R,) termination probability sum_i w_i in [0, 1]."""
+
+
+def _as_tensor(a: np.ndarray | Tensor, device: torch.device | str) -> Tensor:
+    if isinstance(a, Tensor):
+        return a.to(device=device, dtype=torch.float32)
+    return torch.as_tensor(np.asarray(a, dtype=np.float32), device=device)
+
+
+def pixel_rays(
+    u: Tensor, v: Tensor, K: np.ndarray | Tensor, T_world_cam: np.ndarray | Tensor
+) -> Rays:
+    """Rays through pixel centres (INTERFACES.md convention).
+
+    Args:
+        u: (R,) pixel columns (float or int).
+        v: (R,) pixel rows.
+        K: (3, 3) or (R, 3, 3) intrinsics.
+        T_world_cam: (4, 4) or (R, 4, 4) optical-frame poses in `map`.
+
+    Returns:
+        The rays, on u's device.
+    """
+    dev = u.device
+    K = _as_tensor(K, dev)
+    T = _as_tensor(T_world_cam, dev)
+    fx, fy, cx, cy = K[..., 0, 0], K[..., 1, 1], K[..., 0, 2], K[..., 1, 2]
+    d_cam = torch.stack(
+        [(u.float() + 0.5 - cx) / fx, (v.float() + 0.5 - cy) / fy, torch.ones_like(u.float())],
+        dim=-1,
+    )  # (R, 3)
+    norm = d_cam.norm(dim=-1)
+    rot = T[..., :3, :3]
+    d_world = (rot @ (d_cam / norm[:, None])[..., None]).squeeze(-1) if rot.dim() == 3 else (
+        d_cam / norm[:, None]
+    ) @ rot.T
+    origins = T[..., :3, 3].expand(u.shape[0], 3) if T.dim() == 2 else T[:, :3, 3]
+    return Rays(origins.contiguous(), d_world.contiguous(), 1.0 / norm)
+
+
+def camera_rays(
+    width: int, height: int, K: np.ndarray | Tensor, T_world_cam: np.ndarray | Tensor,
+    device: torch.device | str = "cpu",
+) -> Rays:
+    """All pixel rays of B views, ordered (B, H, W) row-major.
+
+    Args:
+        width: image width, pixels.
+        height: image height, pixels.
+        K: (3, 3) intrinsics.
+        T_world_cam: (4, 4) or (B, 4, 4) poses.
+        device: torch device of the rays.
+
+    Returns:
+        Rays with R = B * H * W.
+    """
+    T = _as_tensor(T_world_cam, device)
+    if T.dim() == 2:
+        T = T[None]
+    if T.shape[-2:] != (4, 4):
+        raise MapperError(f"T_world_cam must be (4, 4) or (B, 4, 4), got {tuple(T.shape)}")
+    b = T.shape[0]
+    vv, uu = torch.meshgrid(
+        torch.arange(height, device=device), torch.arange(width, device=device), indexing="ij"
+    )
+    u = uu.reshape(1, -1).expand(b, -1).reshape(-1)
+    v = vv.reshape(1, -1).expand(b, -1).reshape(-1)
+    poses = T[:, None].expand(b, height * width, 4, 4).reshape(-1, 4, 4)
+    return pixel_rays(u, v, K, poses)
+
+
+def ray_aabb(rays: Rays, lo: Tensor, hi: Tensor, near: float, far: float) -> tuple[Tensor, Tensor]:
+    """Entry and exit distances of rays in the box [lo, hi], clipped to [near, far].
+
+    Returns:
+        t0, t1 (R,) metres; t1 <= t0 where a ray misses the box.
+    """
+    inv = 1.0 / torch.where(
+        rays.directions.abs() < 1e-9, torch.full_like(rays.directions, 1e-9), rays.directions
+    )
+    ta = (lo - rays.origins) * inv
+    tb = (hi - rays.origins) * inv
+    t0 = torch.minimum(ta, tb).amax(dim=-1).clamp(min=near)
+    t1 = torch.maximum(ta, tb).amin(dim=-1).clamp(max=far)
+    return t0, t1
+
+
+def sample_rays(
+    rays: Rays,
+    grid: OccupancyGrid,
+    *,
+    n_samples: int,
+    min_step: float,
+    near: float,
+    far: float,
+    generator: torch.Generator | None = None,
+    jitter: bool = False,
+) -> Samples:
+    """Place a fixed number of samples per ray in the occupied part of the ray.
+
+    A coarse march at half the voxel size finds the occupied stretches before the grid's
+    density estimate makes the ray opaque; the n_samples fine samples are spread uniformly over
+    that active length with spacing max(min_step, active_length / n_samples). Samples past the
+    active length are padding (valid=False).
+
+    Args:
+        rays: R rays.
+        grid: the member's occupancy grid.
+        n_samples: S, samples per ray.
+        min_step: smallest spacing, metres.
+        near: near distance, metres.
+        far: far limit, metres.
+        generator: random generator for jitter.
+        jitter: stratified random offsets (training) instead of interval midpoints.
+
+    Returns:
+        Samples with shapes (R, S).
+    """
+    dev = rays.origins.device
+    r = rays.origins.shape[0]
+    t0, t1 = ray_aabb(rays, grid.bounds_min, grid.bounds_max, near, far)
+    cs = grid.voxel_size * 0.5
+    diag = float((grid.bounds_max - grid.bounds_min).norm())
+    m = int(math.ceil(min(diag, far - near) / cs)) + 1
+    edges = t0[:, None] + torch.arange(m + 1, device=dev, dtype=t0.dtype)[None] * cs  # (R, M+1)
+    seg_lo = edges[:, :-1]
+    seg_len = (torch.minimum(edges[:, 1:], t1[:, None]) - seg_lo).clamp(min=0.0)  # (R, M)
+    # A segment spans at most two voxels: those of its end points (clipped to the ray's exit).
+    ends = torch.minimum(edges, t1[:, None])
+    pts = rays.origins[:, None, :] + rays.directions[:, None, :] * ends[..., None]
+    idx, inside = grid.flat_index(pts)  # (R, M+1)
+    occ_e = grid.binary[idx] & inside
+    dens_e = torch.where(occ_e, grid.density[idx], torch.zeros_like(ends))
+    occ = (occ_e[:, :-1] | occ_e[:, 1:]) & (seg_len > 0)
+    tau = torch.maximum(dens_e[:, :-1], dens_e[:, 1:]) * seg_len
+    tau_before = torch.cumsum(tau, dim=1) - tau
+    active = occ & (tau_before < -math.log(_COARSE_EPS))
+    act_len = torch.where(active, seg_len, torch.zeros_like(seg_len))
+    cum = torch.cumsum(act_len, dim=1)  # (R, M)
+    total = cum[:, -1]
+    step = torch.clamp(total / n_samples, min=min_step)  # (R,)
+    k = torch.arange(n_samples, device=dev, dtype=t0.dtype)[None]
+    if jitter:
+        off = torch.rand(r, n_samples, device=dev, generator=generator, dtype=t0.dtype)
+    else:
+        off = torch.full((r, n_samples), 0.5, device=dev, dtype=t0.dtype)
+    s = (k + off) * step[:, None]  # (R, S) arc length in active space
+    valid = s < total[:, None]
+    j = torch.searchsorted(cum, s.contiguous(), right=True).clamp(max=m - 1)
+    start = torch.gather(cum - act_len, 1, j)
+    t = torch.gather(seg_lo, 1, j) + (s - start)
+    t = torch.where(valid, t, t0[:, None])
+    delta = torch.where(valid, step[:, None].expand(r, n_samples), torch.zeros_like(t))
+    return Samples(t, delta, valid)
+
+
+def weights_from_density(
+    sigma: Tensor, delta: Tensor, transmittance_eps: float
+) -> tuple[Tensor, Tensor]:
+    """Rendering weights w_i = T_i (1 - exp(-sigma_i delta_i)) with early termination.
+
+    Args:
+        sigma: (R, S) densities, 1/m.
+        delta: (R, S) interval lengths, metres (0 for padding).
+        transmittance_eps: samples whose incoming transmittance is below this get weight 0.
+
+    Returns:
+        weights (R, S) and incoming transmittance (R, S).
+    """
+    tau = sigma * delta
+    tau_before = torch.cumsum(tau, dim=1) - tau
+    trans = torch.exp(-tau_before)
+    alpha = 1.0 - torch.exp(-tau)
+    w = trans * alpha * (trans > transmittance_eps)
+    return w, trans
+
+
+def composite(
+    weights: Tensor, rgb: Tensor, probs: Tensor, depth_samples: Tensor
+) -> RenderOutput:
+    """Accumulate per-sample values into per-ray means and along-ray variances.
+
+    Args:
+        weights: (R, S) rendering weights.
+        rgb: (R, S, 3) sample colours.
+        probs: (R, S, C) sample class probabilities.
+        depth_samples: (R, S) sample depths along the optical axis, metres.
+
+    Returns:
+        The RenderOutput.
+    """
+    opacity = weights.sum(dim=1)
+    color = (weights[..., None] * rgb).sum(dim=1)
+    depth = (weights * depth_samples).sum(dim=1)
+    rgb_var = (weights[..., None] * (rgb - color[:, None]) ** 2).sum(dim=1)
+    depth_var = (weights * (depth_samples - depth[:, None]) ** 2).sum(dim=1)
+    acc = (weights[..., None] * probs).sum(dim=1)
+    c = probs.shape[-1]
+    eps = 1e-6
+    semantic = (acc + eps / c) / (opacity[:, None] + eps)
+    return RenderOutput(color, depth, semantic, rgb_var, depth_var, opacity.clamp(0.0, 1.0))
+
+
+def render_rays(
+    field: Field,
+    rays: Rays,
+    samples: Samples,
+    *,
+    transmittance_eps: float = 1e-3,
+    compact: bool = False,
+    group: int = 8,
+) -> RenderOutput:
+    """Volume-render rays through a field.
+
+    Args:
+        field: the field (density / heads).
+        rays: R rays.
+        samples: their samples (R, S).
+        transmittance_eps: early-termination threshold on the transmittance.
+        compact: inference mode: evaluate the density group by group only on valid samples of
+            rays still transparent, and the heads only where the weight exceeds 1e-5.
+            False (training, differentiable): density on every valid sample, heads where the
+            weight is non-zero; outputs equal a dense evaluation.
+        group: samples per group along the ray in compact mode.
+
+    Returns:
+        The RenderOutput (R rays).
+    """
+    r, s = samples.t.shape
+    dev = rays.origins.device
+    pts = rays.origins[:, None, :] + rays.directions[:, None, :] * samples.t[..., None]
+    dirs = rays.directions[:, None, :].expand(r, s, 3)
+    depth_samples = samples.t * rays.z_scale[:, None]
+    c = field.num_classes
+    if not compact:
+        # Training: density on every valid sample (gradients flow through the scatter), heads
+        # only where the weight is non-zero (early termination and padding give exact zeros).
+        ri, si = torch.nonzero(samples.valid, as_tuple=True)
+        sig, geo = field.density(pts[ri, si])
+        sigma = torch.zeros(r, s, device=dev, dtype=sig.dtype).index_put((ri, si), sig)
+        w, _ = weights_from_density(sigma, samples.delta, transmittance_eps)
+        keep = (w[ri, si] > 0).detach()
+        rk, sk = ri[keep], si[keep]
+        rgb_k, logits_k = field.heads(geo[keep], dirs[rk, sk])
+        rgb = torch.zeros(r, s, 3, device=dev, dtype=rgb_k.dtype).index_put((rk, sk), rgb_k)
+        probs = torch.full((r, s, c), 1.0 / c, device=dev, dtype=rgb_k.dtype).index_put(
+            (rk, sk), torch.softmax(logits_k, dim=-1)
+        )
+        return composite(w, rgb, probs, depth_samples)
+    sigma = torch.zeros(r, s, device=dev)
+    geo_all: Tensor | None = None
+    tau_acc = torch.zeros(r, device=dev)
+    limit = -math.log(transmittance_eps)
+    for g0 in range(0, s, group):
+        sl = slice(g0, min(s, g0 + group))
+        mask = samples.valid[:, sl] & (tau_acc < limit)[:, None]
+        ri, si = torch.nonzero(mask, as_tuple=True)
+        if ri.numel() == 0:
+            break
+        si = si + g0
+        sig, geo = field.density(pts[ri, si])
+        if geo_all is None:
+            geo_all = torch.zeros(r, s, geo.shape[-1], device=dev)
+        sigma[ri, si] = sig
+        geo_all[ri, si] = geo
+        tau_acc = tau_acc + (sigma[:, sl] * samples.delta[:, sl]).sum(dim=1)
+    w, _ = weights_from_density(sigma, samples.delta, transmittance_eps)
+    rgb = torch.zeros(r, s, 3, device=dev)
+    probs = torch.full((r, s, c), 1.0 / c, device=dev)
+    ri, si = torch.nonzero(w > 1e-5, as_tuple=True)
+    if ri.numel() > 0 and geo_all is not None:
+        rgb_k, logits_k = field.heads(geo_all[ri, si], dirs[ri, si])
+        rgb[ri, si] = rgb_k
+        probs[ri, si] = torch.softmax(logits_k, dim=-1)
+    w = torch.where(w > 1e-5, w, torch.zeros_like(w))
+    return composite(w, rgb, probs, depth_samples)

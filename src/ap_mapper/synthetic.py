@@ -1,0 +1,100 @@
+"""An analytic box room (walls + boxes) raycast in numpy: frames for tests and benchmarks."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from ap_mapper.keyframes import Frame
+
+_PALETTE = np.array(
+    [[0, 0, 0], [200, 60, 60], [60, 200, 60], [60, 60, 200], [200, 200, 60], [200, 60, 200],
+     [60, 200, 200], [230, 140, 40], [120, 80, 200], [240, 240, 240]],
+    dtype=np.float64,
+)
+
+
+@dataclass(frozen=True)
+class BoxRoom:
+    """A closed room with axis-aligned boxes inside; surfaces checkered for texture."""
+
+    room_min: tuple[float, float, float] = (-2.0, -2.0, 0.0)
+    """Room inner lower corner, metres."""
+    room_max: tuple[float, float, float] = (2.0, 2.0, 2.5)
+    """Room inner upper corner, metres."""
+    boxes: tuple[tuple[tuple[float, float, float], tuple[float, float, float]], ...] = (
+        ((0.6, 0.4, 0.0), (1.4, 1.2, 0.9)),
+        ((-1.5, -1.3, 0.0), (-0.8, -0.2, 1.6)),
+    )
+    """(lower, upper) corners of the boxes, metres."""
+    checker: float = 0.5
+    """Edge of the checker squares, metres."""
+
+    @property
+    def num_classes(self) -> int:
+        """Class ids used: 0 none, 1-6 room faces, 7.. boxes."""
+        return 7 + len(self.boxes)
+
+    def render(
+        self, width: int, height: int, K: npt.NDArray[np.float64], T_world_cam: np.ndarray
+    ) -> Frame:
+        """Raycast one frame (INTERFACES.md conventions: optical-axis depth, uint16 classes)."""
+        vv, uu = np.meshgrid(np.arange(height), np.arange(width), indexing="ij")
+        d_cam = np.stack(
+            [(uu + 0.5 - K[0, 2]) / K[0, 0], (vv + 0.5 - K[1, 2]) / K[1, 1],
+             np.ones_like(uu, dtype=np.float64)], axis=-1,
+        ).reshape(-1, 3)
+        d = d_cam @ np.asarray(T_world_cam)[:3, :3].T
+        o = np.asarray(T_world_cam)[:3, 3]
+        inv = 1.0 / np.where(np.abs(d) < 1e-12, 1e-12, d)
+        lo, hi = np.array(self.room_min), np.array(self.room_max)
+        ta, tb = (lo - o) * inv, (hi - o) * inv
+        t_exit = np.maximum(ta, tb).min(axis=1)
+        face_axis = np.argmin(np.maximum(ta, tb), axis=1)
+        face_pos = np.take_along_axis(d, face_axis[:, None], 1)[:, 0] > 0
+        t = t_exit
+        cls = 1 + 2 * face_axis + face_pos.astype(np.int64)
+        for b, (blo, bhi) in enumerate(self.boxes):
+            ta, tb = (np.array(blo) - o) * inv, (np.array(bhi) - o) * inv
+            t0 = np.minimum(ta, tb).max(axis=1)
+            t1 = np.maximum(ta, tb).min(axis=1)
+            hit = (t0 <= t1) & (t0 > 1e-6) & (t0 < t)
+            t = np.where(hit, t0, t)
+            cls = np.where(hit, 7 + b, cls)
+        p = o + d * t[:, None]
+        q = np.floor(p / self.checker).astype(np.int64)
+        shade = np.where((q.sum(axis=1) % 2) == 0, 1.0, 0.6)
+        rgb = np.clip(_PALETTE[cls % len(_PALETTE)] * shade[:, None], 0, 255).astype(np.uint8)
+        return Frame(
+            rgb.reshape(height, width, 3), t.reshape(height, width).astype(np.float32),
+            cls.reshape(height, width).astype(np.uint16), np.asarray(K, np.float64),
+            np.asarray(T_world_cam, np.float64),
+        )
+
+
+def intrinsics(width: int, height: int, hfov_deg: float = 90.0) -> npt.NDArray[np.float64]:
+    """(3, 3) pinhole intrinsics with square pixels and the principal point at the centre."""
+    f = 0.5 * width / np.tan(np.radians(hfov_deg) / 2)
+    return np.array([[f, 0, width / 2], [0, f, height / 2], [0, 0, 1.0]])
+
+
+def look_pose(position: npt.ArrayLike, yaw: float, pitch: float = 0.0) -> np.ndarray:
+    """(4, 4) T_world_cam of an optical frame at `position` looking along yaw (rad, about z)."""
+    cy, sy, cp, sp = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch)
+    fwd = np.array([cy * cp, sy * cp, sp])
+    right = np.array([sy, -cy, 0.0])
+    down = np.cross(fwd, right)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = right, down, fwd, position
+    return T
+
+
+def spin_poses(
+    position: npt.ArrayLike, n: int, pitch: float = 0.0, offset: float = 0.0
+) -> np.ndarray:
+    """(n, 4, 4) poses turning a full circle in place."""
+    return np.stack([
+        look_pose(position, offset + 2 * np.pi * i / n, pitch) for i in range(n)
+    ])

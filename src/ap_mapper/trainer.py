@@ -1,0 +1,202 @@
+"""Online training of the ensemble: frames in, Adam steps on recent/past ray batches."""
+
+from __future__ import annotations
+
+import threading
+from typing import NamedTuple
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ap_mapper.config import MapperConfig
+from ap_mapper.ensemble import Ensemble
+from ap_mapper.errors import MapperError
+from ap_mapper.keyframes import Frame, KeyframeStore, RayBatch, downsample_frame
+from ap_mapper.occupancy import ObservedGrid
+from ap_mapper.rendering import RenderOutput, pixel_rays
+
+
+class StepStats(NamedTuple):
+    """Losses of one training step (sums over members)."""
+
+    step: int
+    """Steps done after this one."""
+    loss: float
+    """Weighted total loss."""
+    rgb: float
+    """Mean L1 colour error."""
+    depth: float
+    """Mean L1 depth error on valid pixels, metres."""
+    semantic: float
+    """Mean class cross-entropy, nats."""
+
+
+class Trainer:
+    """Owns the ensemble, the observed grid, the keyframes and the optimiser.
+
+    Thread model: one thread calls `step()` repeatedly, others call `add_frame()` and the
+    `render_*` methods. Parameter writes (optimiser step, grid update) and each render chunk
+    hold `self.lock`; forward/backward passes of training do not.
+    """
+
+    def __init__(self, cfg: MapperConfig, device: str | None = None) -> None:
+        self.cfg = cfg
+        torch.manual_seed(cfg.seed)
+        self.ensemble = Ensemble(cfg, device)
+        self.device = self.ensemble.device_name
+        self.observed = ObservedGrid(cfg.bounds_min, cfg.bounds_max, cfg.voxel_size)
+        self.keyframes = KeyframeStore(
+            cfg.max_keyframes, cfg.train_width, cfg.train_height, cfg.num_classes,
+            n_members=self.ensemble.n_members, recent_frames=cfg.recent_frames,
+            recent_fraction=cfg.recent_fraction, seed=cfg.seed,
+        )
+        tables = [m.encoding.table for m in self.ensemble.members]
+        others = [
+            p for m in self.ensemble.members for n, p in m.named_parameters()
+            if not n.startswith("encoding.")
+        ]
+        self.optimizer = torch.optim.Adam(
+            [{"params": tables, "lr": cfg.lr_grid}, {"params": others, "lr": cfg.lr_mlp}],
+            betas=(0.9, 0.99), eps=1e-15, fused=True,
+        )
+        for m in self.ensemble.members:
+            m.encoding.accumulate_in_place = True
+        self.lock = threading.RLock()
+        self._obs_lock = threading.Lock()
+        self.steps = 0
+        self.frames = 0
+        self.steps_at_last_frame = 0
+        self.last_stats = StepStats(0, float("nan"), float("nan"), float("nan"), float("nan"))
+        self._rng = np.random.default_rng(cfg.seed)
+        self._gen = torch.Generator(device=self.device)
+        self._gen.manual_seed(cfg.seed)
+
+    # ------------------------------------------------------------------ ingestion
+    def add_frame(self, frame: Frame) -> int:
+        """Downsample a frame to training resolution, store it, mark observed voxels.
+
+        Returns:
+            The keyframe slot.
+
+        Raises:
+            MapperError: on inconsistent sizes, non-finite poses or bad intrinsics.
+        """
+        small = downsample_frame(frame, self.cfg.train_width, self.cfg.train_height)
+        slot = self.keyframes.add(small)
+        self._integrate_observed(small)
+        with self.lock:
+            self.frames += 1
+            self.steps_at_last_frame = self.steps
+        return slot
+
+    def _integrate_observed(self, frame: Frame) -> None:
+        s = self.cfg.observed_stride
+        h, w = frame.depth.shape
+        vv, uu = np.meshgrid(np.arange(0, h, s), np.arange(0, w, s), indexing="ij")
+        u = torch.as_tensor(uu.reshape(-1))
+        v = torch.as_tensor(vv.reshape(-1))
+        d = torch.as_tensor(frame.depth[vv, uu].reshape(-1).astype(np.float32))
+        keep = ~torch.isnan(d) & (d > 0)
+        rays = pixel_rays(u[keep], v[keep], frame.K, frame.T_world_cam)
+        d = d[keep]
+        rng = torch.where(torch.isfinite(d), d, torch.full_like(d, np.inf)) / rays.z_scale
+        max_r = self.cfg.max_depth
+        hit = torch.isfinite(rng) & (rng <= max_r)
+        rng = torch.clamp(torch.nan_to_num(rng, posinf=max_r), max=max_r)
+        with self._obs_lock:
+            self.observed.integrate(rays.origins, rays.directions, rng, hit)
+
+    def observed_mask(self) -> torch.Tensor:
+        """(X, Y, Z) bool copy of the observed-voxel mask."""
+        with self._obs_lock:
+            return self.observed.grid().clone()
+
+    # ------------------------------------------------------------------ training
+    def _member_loss(
+        self, k: int, batch: RayBatch
+    ) -> tuple[torch.Tensor, tuple[float, float, float]]:
+        cfg, dev = self.cfg, self.device
+        u = torch.as_tensor(batch.u, device=dev)
+        v = torch.as_tensor(batch.v, device=dev)
+        rays = pixel_rays(u, v, batch.K, torch.as_tensor(batch.T_world_cam, device=dev))
+        out = self.ensemble.render_member(
+            k, rays, n_samples=cfg.train_samples, compact=False, jitter=True,
+            generator=self._gen,
+        )
+        rgb_t = torch.as_tensor(batch.rgb, device=dev)
+        depth_t = torch.as_tensor(batch.depth, device=dev)
+        sem_t = torch.as_tensor(batch.semantic, device=dev)
+        rgb_l = (out.rgb - rgb_t).abs().mean()
+        valid = torch.isfinite(depth_t) & (depth_t > 0)
+        zero = rgb_l.new_zeros(())
+        depth_l = (out.depth - depth_t)[valid].abs().mean() if valid.any() else zero
+        sem_valid = sem_t >= 0
+        sem_l = (
+            F.nll_loss(torch.log(out.semantic[sem_valid].clamp(min=1e-8)), sem_t[sem_valid])
+            if sem_valid.any() else zero
+        )
+        loss = cfg.loss_rgb * rgb_l + cfg.loss_depth * depth_l + cfg.loss_semantic * sem_l
+        return loss, (float(rgb_l.detach()), float(depth_l.detach()), float(sem_l.detach()))
+
+    def step(self) -> StepStats:
+        """One Adam step of every member on its own bootstrapped ray batch.
+
+        Raises:
+            MapperError: when there are no keyframes yet.
+        """
+        cfg = self.cfg
+        batches = [
+            self.keyframes.sample(k, cfg.train_rays, self._rng)
+            for k in range(self.ensemble.n_members)
+        ]
+        total = None
+        parts = np.zeros(3)
+        for k, batch in enumerate(batches):
+            loss, p = self._member_loss(k, batch)
+            total = loss if total is None else total + loss
+            parts += p
+        assert total is not None
+        total.backward()
+        with self.lock:
+            self.optimizer.step()
+            self.optimizer.zero_grad(set_to_none=False)
+            self.steps += 1
+            step = self.steps
+        if step % cfg.occ_update_every == 0 or step == 1:
+            self.update_grids(warmup=step <= cfg.occ_warmup_steps)
+        self.last_stats = StepStats(step, float(total.detach()), *map(float, parts))
+        return self.last_stats
+
+    def update_grids(self, *, warmup: bool = False) -> None:
+        """Refresh every member's occupancy grid from its density (nerfacc-style EMA)."""
+        with self.lock:
+            for member, grid in zip(self.ensemble.members, self.ensemble.grids, strict=True):
+                grid.update(
+                    lambda x, m=member: m.density(x)[0], warmup=warmup,
+                    n_cells=self.cfg.occ_update_cells, generator=self._gen,
+                )
+
+    def train(self, n_steps: int) -> StepStats:
+        """Run n_steps training steps; returns the last step's stats."""
+        for _ in range(n_steps):
+            self.step()
+        return self.last_stats
+
+    # ------------------------------------------------------------------ rendering
+    def render_views(
+        self, T_world_cam: np.ndarray, width: int, height: int, K: np.ndarray
+    ) -> RenderOutput:
+        """Render views with all members, holding the lock per chunk (see Ensemble)."""
+        return self.ensemble.render_views(
+            T_world_cam, width, height, K, lock=lambda: self.lock
+        )
+
+    def steps_since_last_frame(self) -> int:
+        """Training steps since the newest frame arrived."""
+        return self.steps - self.steps_at_last_frame
+
+    def require_frames(self) -> None:
+        """Raise MapperError when nothing was observed yet."""
+        if len(self.keyframes) == 0:
+            raise MapperError("the mapper has no keyframes yet")

@@ -1,0 +1,282 @@
+"""Core tests of ap_mapper: hash grid, renderer, entropies, bootstrap, free space."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from ap_mapper.config import MapperConfig
+from ap_mapper.errors import MapperError
+from ap_mapper.freespace import FREE, OCCUPIED, UNKNOWN, classify_voxels, height_slice
+from ap_mapper.hashgrid import HashGrid
+from ap_mapper.information import view_information
+from ap_mapper.keyframes import Frame, KeyframeStore, downsample_frame
+from ap_mapper.occupancy import ObservedGrid, OccupancyGrid
+from ap_mapper.rendering import Rays, RenderOutput, camera_rays, render_rays, sample_rays
+from ap_mapper.synthetic import intrinsics, look_pose
+
+torch.set_num_threads(2)
+
+
+# ------------------------------------------------------------------ hash grid
+@pytest.mark.parametrize("cell,log2", [(0.3, 10), (0.05, 10)])  # dense and hashed levels
+def test_hashgrid_gradcheck(cell, log2):
+    grid = HashGrid((0, 0, 0), (1, 1, 1), n_levels=2, n_features=2, log2_table=log2,
+                    cell_size=cell).double()
+    torch.nn.init.normal_(grid.table)
+    x = torch.rand(6, 3, dtype=torch.float64, requires_grad=True)
+    table = grid.table.detach().clone().requires_grad_()
+
+    def f(t, xx):
+        return torch.func.functional_call(grid, {"table": t}, (xx,))
+
+    assert torch.autograd.gradcheck(f, (table, x))
+
+
+def test_hashgrid_continuous_across_cells():
+    grid = HashGrid((0, 0, 0), (1, 1, 1), n_levels=1, n_features=4, log2_table=12,
+                    cell_size=0.1)
+    torch.nn.init.normal_(grid.table)
+    boundary = 0.3  # a cell face in x
+    for eps in (1e-2, 1e-3, 1e-4):
+        a = grid(torch.tensor([[boundary - eps, 0.55, 0.45]]))
+        b = grid(torch.tensor([[boundary + eps, 0.55, 0.45]]))
+        assert (a - b).abs().max() < 40 * eps  # Lipschitz: jump vanishes with eps
+    # but it is not constant: features do change across a cell
+    assert (grid(torch.tensor([[0.31, 0.5, 0.5]])) - grid(torch.tensor([[0.39, 0.5, 0.5]])))\
+        .abs().max() > 1e-3
+
+
+def test_hashgrid_is_trainable():
+    grid = HashGrid((0, 0, 0), (1, 1, 1), n_levels=1, n_features=2, log2_table=12,
+                    cell_size=0.25)
+    x = torch.rand(256, 3)
+    target = torch.sin(4 * x[:, :1]) * torch.ones(1, 2)
+    opt = torch.optim.Adam(grid.parameters(), lr=0.05)
+    first = None
+    for _ in range(100):
+        loss = ((grid(x) - target) ** 2).mean()
+        first = first if first is not None else float(loss.detach())
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert float(loss.detach()) < 0.05 * first
+
+
+# ------------------------------------------------------------------ renderer
+class SlabField(torch.nn.Module):
+    """Density s inside x in [a, b], zero elsewhere; colour/classes depend on x."""
+
+    num_classes = 3
+
+    def __init__(self, a: float, b: float, s: float) -> None:
+        super().__init__()
+        self.a, self.b, self.s = a, b, s
+
+    def density(self, x):
+        inside = (x[:, 0] >= self.a) & (x[:, 0] <= self.b)
+        return inside.float() * self.s, x[:, :1]
+
+    def heads(self, geo, d):
+        rgb = torch.cat([geo / 4, torch.zeros_like(geo), torch.ones_like(geo)], dim=1)
+        logits = torch.cat([geo * 0, geo * 0 + 2, geo * 0], dim=1)
+        return rgb, logits
+
+
+def _slab_reference(a, b, s, t0=0.0):
+    t = np.linspace(a, b, 200001)
+    pdf = s * np.exp(-s * (t - a))
+    opacity = 1 - math.exp(-s * (b - a))
+    mean = np.trapezoid(t * pdf, t)
+    var = np.trapezoid((t - mean) ** 2 * pdf, t)
+    return opacity, mean, var
+
+
+@pytest.mark.parametrize("compact", [False, True])
+def test_renderer_on_slab(compact):
+    a, b, s = 1.0, 2.0, 3.0
+    field = SlabField(a, b, s)
+    grid = OccupancyGrid((-1, -1, -1), (3, 1, 1), 0.2, ref_step=0.01)
+    grid.update(lambda x: field.density(x)[0], warmup=True, n_cells=10**6)
+    assert grid.binary.reshape(grid.shape)[:, 5, 5].tolist() == [
+        1.0 <= -1 + 0.2 * i + 0.1 <= 2.0 for i in range(20)
+    ]
+    n = 8
+    rays = Rays(torch.zeros(n, 3), torch.tensor([[1.0, 0, 0]]).repeat(n, 1), torch.ones(n))
+    samples = sample_rays(rays, grid, n_samples=512, min_step=0.001, near=0.05, far=10.0)
+    assert samples.valid.any(dim=1).all()
+    t_valid = samples.t[samples.valid]
+    assert t_valid.min() > 0.9 and t_valid.max() < 2.1  # only the occupied stretch is sampled
+    out = render_rays(field, rays, samples, transmittance_eps=1e-6, compact=compact)
+    opacity, mean, var = (torch.tensor(v, dtype=torch.float32) for v in _slab_reference(a, b, s))
+    assert torch.allclose(out.opacity, opacity, rtol=0.01)
+    assert torch.allclose(out.depth, mean, rtol=0.01)
+    # variance along the ray: sum w (t - D)^2 with D the rendered depth (no weight outside)
+    assert torch.allclose(out.depth_var, var, rtol=0.03)
+    # colour red channel = x / 4: mean red = depth / 4 (times opacity)
+    assert torch.allclose(out.rgb[:, 0], out.depth / 4, rtol=1e-3)
+    assert torch.allclose(out.rgb_var[:, 0], out.depth_var / 16, rtol=0.05, atol=1e-6)
+    assert torch.allclose(out.semantic.sum(-1), torch.ones(n), atol=1e-4)
+    assert (out.semantic.argmax(-1) == 1).all()
+
+
+def test_early_termination_and_optical_axis_depth():
+    field = SlabField(1.0, 5.0, 50.0)
+    grid = OccupancyGrid((-1, -3, -3), (6, 3, 3), 0.2, ref_step=0.01)
+    grid.update(lambda x: field.density(x)[0], warmup=True, n_cells=10**6)
+    K = intrinsics(8, 6, 90.0)
+    T = look_pose([0, 0, 0], 0.0)
+    rays = camera_rays(8, 6, K, T)
+    samples = sample_rays(rays, grid, n_samples=64, min_step=0.005, near=0.05, far=10.0)
+    out = render_rays(field, rays, samples, transmittance_eps=1e-3, compact=True)
+    # plane x = 1 faces the camera: optical-axis depth ~ 1 + 1/50 for every pixel
+    assert torch.allclose(out.depth, torch.full_like(out.depth, 1.02), atol=0.02)
+    # early termination: the coarse march stops sampling well before x = 5
+    assert samples.t[samples.valid].max() < 2.5
+
+
+# ------------------------------------------------------------------ entropies
+def _renders(mean_shift: float, m: int = 2, shape=(3, 4, 5)) -> RenderOutput:
+    signs = torch.linspace(-1, 1, m).view(m, *([1] * len(shape)))
+    base = torch.ones(m, *shape)
+    logits = torch.stack([signs * mean_shift * base, -signs * mean_shift * base, 0 * base], -1)
+    return RenderOutput(
+        rgb=(0.5 + 0.1 * mean_shift * signs * base)[..., None].repeat(1, 1, 1, 1, 3),
+        depth=2.0 + mean_shift * signs * base,
+        semantic=torch.softmax(logits, dim=-1),
+        rgb_var=torch.full((m, *shape, 3), 0.01),
+        depth_var=torch.full((m, *shape), 0.04),
+        opacity=(0.5 + 0.2 * mean_shift * signs * base).clamp(0.01, 0.99),
+    )
+
+
+def test_information_zero_for_identical_members_and_grows_with_spread():
+    mods = ("rgb", "depth", "semantic", "occupancy")
+    same = view_information(_renders(0.0))
+    for mod in mods:
+        assert np.allclose(same.information(mod), 0.0, atol=1e-9), mod
+    prev = {mod: 0.0 for mod in mods}
+    for shift in (0.3, 0.8, 1.5):
+        info = view_information(_renders(shift), keep_maps=True)
+        for mod in mods:
+            pi = info.information(mod)
+            assert pi.shape == (3,)
+            assert np.all(pi > prev[mod] + 1e-6), (mod, shift, pi, prev[mod])
+            prev[mod] = float(pi.min())
+        assert info.maps is not None and info.maps.rgb_marginal.shape == (3, 4, 5)
+
+
+def test_mixture_variance_includes_spread_of_means():
+    # members with equal variances: mixture entropy must exceed the members' (law of total
+    # variance); with the spread term dropped it would be equal.
+    r = _renders(1.0)
+    info = view_information(r)
+    var_mix = 0.04 + 1.0  # mean of variances + variance of means (means 1 and 3)
+    expected = 0.5 * math.log(2 * math.pi * math.e * (var_mix + 1e-4))
+    assert np.allclose(info.depth_marginal, expected, rtol=1e-6)
+
+
+# ------------------------------------------------------------------ keyframes / bootstrap
+def _frame(i: int, w=8, h=6) -> Frame:
+    rgb = np.full((h, w, 3), i, np.uint8)
+    depth = np.full((h, w), 1.0 + i, np.float32)
+    sem = np.full((h, w), i % 5, np.uint16)
+    T = look_pose([0.1 * i, 0, 1], 0.1 * i)
+    return Frame(rgb, depth, sem, intrinsics(w, h), T)
+
+
+def test_bootstrap_differs_between_members_and_drives_sampling():
+    store = KeyframeStore(50, 8, 6, 10, n_members=2, recent_frames=2, recent_fraction=0.0,
+                          seed=3)
+    for i in range(20):
+        store.add(_frame(i))
+    c0, c1 = store.boot_counts[0, :20], store.boot_counts[1, :20]
+    assert c0.sum() == c1.sum() == 20
+    assert not np.array_equal(c0, c1)
+    rng = np.random.default_rng(0)
+    for k, counts in enumerate((c0, c1)):
+        batch = store.sample(k, 20000, rng)
+        hist = np.bincount(batch.frame, minlength=20)
+        assert np.all(hist[counts == 0] == 0)  # frames the resample left out are never seen
+        assert np.allclose(hist / hist.sum(), counts / counts.sum(), atol=0.02)
+        # targets come from the right frames
+        assert np.allclose(batch.rgb[:, 0] * 255, batch.frame, atol=0.5)
+        assert np.allclose(batch.depth, 1.0 + batch.frame)
+    before = store.boot_counts.copy()
+    store.add(_frame(20))
+    assert not np.array_equal(before[:, :21], store.boot_counts[:, :21])  # redrawn on arrival
+
+
+def test_recent_half_comes_from_newest_frames():
+    store = KeyframeStore(50, 8, 6, 10, n_members=2, recent_frames=3, recent_fraction=0.5)
+    for i in range(30):
+        store.add(_frame(i))
+    batch = store.sample(0, 4000, np.random.default_rng(1))
+    recent = set(store.recent_slots().tolist())
+    assert recent == {27, 28, 29}
+    frac = np.isin(batch.frame, list(recent)).mean()
+    assert 0.5 <= frac < 0.65  # half from the window, the rest from everything
+
+
+def test_keyframe_store_bounded_and_compact():
+    store = KeyframeStore(5, 8, 6, 10, n_members=1, recent_frames=2)
+    for i in range(12):
+        store.add(_frame(i))
+    assert len(store) == 5 and store.count == 12
+    assert store.depth.dtype == np.float16 and store.semantic.dtype == np.uint8
+    assert {10, 11} <= set(store.order.tolist())  # newest frames kept
+    with pytest.raises(MapperError, match="keyframe must be 8x6"):
+        store.add(_frame(0, w=16, h=12))
+
+
+def test_downsample_keeps_rays_exact():
+    f = _frame(3, w=16, h=12)
+    small = downsample_frame(f, 8, 6)
+    K, K2 = f.K, small.K
+    for u, v in [(0, 0), (5, 3), (7, 5)]:
+        us, vs = 2 * u + 1, 2 * v + 1  # kept source pixel
+        a = ((us + 0.5 - K[0, 2]) / K[0, 0], (vs + 0.5 - K[1, 2]) / K[1, 1])
+        b = ((u + 0.5 - K2[0, 2]) / K2[0, 0], (v + 0.5 - K2[1, 2]) / K2[1, 1])
+        assert np.allclose(a, b)
+    bad = Frame(f.rgb[:-1], f.depth, f.semantic, f.K, f.T_world_cam)
+    with pytest.raises(MapperError, match="colour image"):
+        downsample_frame(bad, 8, 6)
+    nan_pose = f.T_world_cam.copy()
+    nan_pose[0, 3] = np.nan
+    with pytest.raises(MapperError, match="pose"):
+        downsample_frame(Frame(f.rgb, f.depth, f.semantic, f.K, nan_pose), 8, 6)
+
+
+# ------------------------------------------------------------------ free space
+def test_free_space_unknown_free_occupied():
+    obs = ObservedGrid((0, 0, 0), (2, 1, 3), 0.2)
+    # one ray along +x at y=0.5, z=1.5 ending on a surface at x=1.5
+    o = torch.tensor([[0.05, 0.5, 1.5]])
+    d = torch.tensor([[1.0, 0.0, 0.0]])
+    obs.integrate(o, d, torch.tensor([1.45]), torch.tensor([True]))
+    occ = torch.zeros(obs.shape, dtype=torch.bool)
+    occ[7, 2, 7] = True  # member 0: the hit voxel
+    occ2 = torch.zeros(obs.shape, dtype=torch.bool)
+    occ2[9, 2, 7] = True  # member 1: unobserved voxel behind the surface
+    vox = classify_voxels([occ, occ2], obs.grid(), (0, 0, 0), 0.2)
+    row = vox.state[:, 2, 7]
+    assert row[:7].tolist() == [FREE] * 7
+    assert row[7] == OCCUPIED
+    assert row[8:].tolist() == [UNKNOWN] * 2  # behind the hit: unknown, never free
+    assert (vox.state[:, 0, :] == UNKNOWN).all()
+    gm = height_slice(vox, 1.5)
+    assert gm.data.shape == (5, 10)  # rows = y, columns = x
+    assert gm.data[2, 7] == OCCUPIED and gm.data[2, 3] == FREE and gm.data[0, 0] == UNKNOWN
+    assert gm.origin[2] == 1.5
+
+
+def test_config_validation():
+    with pytest.raises(MapperError, match="bounds_max"):
+        MapperConfig(bounds_min=(0, 0, 0), bounds_max=(1, -1, 1))
+    with pytest.raises(MapperError, match="member_widths"):
+        MapperConfig(member_widths=())
+    with pytest.raises(MapperError, match="resume"):
+        MapperConfig(resume=True)
