@@ -280,14 +280,42 @@ def test_score_objects_one_to_one(apartment):
         (b.class_id, b.centroid + [0.0, 0.6, 0.0]),  # too far
     ]
     score = score_objects(dets, apartment, radius=0.5)
-    assert score.found == 1
+    assert score.found == (a.id,)
     assert score.matches[0].object_id == a.id and score.matches[0].detection == 0
-    assert score.false_positives == 3
-    assert score.missed == len(gt) - 1
+    assert score.matches[0].distance == pytest.approx(0.1)
+    assert score.false_positives == (1, 2, 3)
+    assert len(score.missed) == len(gt) - 1 and a.id not in score.missed
     perfect = score_objects([(o.class_id, o.centroid) for o in gt], apartment)
-    assert perfect.found == len(gt) and perfect.missed == 0 and perfect.false_positives == 0
+    assert len(perfect.found) == len(gt) and not perfect.missed and not perfect.false_positives
     with pytest.raises(SimError):
         score_objects([(1, [0.0, np.nan, 0.0])], apartment)
+
+
+def _two_chairs():
+    import trimesh
+
+    from ap_sim.scene import Scene, make_object
+
+    a = trimesh.creation.box(extents=(0.2, 0.2, 0.2))
+    b = a.copy()
+    b.apply_translation([0.6, 0.0, 0.0])
+    verts = np.concatenate([a.vertices, b.vertices])
+    faces = np.concatenate([a.faces, b.faces + 8]).astype(np.int32)
+    face_obj = np.repeat([1, 2], 12).astype(np.int32)
+    names = ("none", "chair")
+    objects = tuple(make_object(i, 1, names, f"chair_{i}", verts[faces[face_obj == i].ravel()])
+                    for i in (1, 2))
+    return Scene(verts, faces, face_obj, objects, names, np.full((24, 3), 0.5, np.float32),
+                 np.zeros(24, np.uint8))
+
+
+def test_score_objects_assignment_is_optimal_not_greedy():
+    scene = _two_chairs()
+    # d0 is nearest chair 1 but also within 0.5 m of chair 2; d1 only reaches chair 1.
+    dets = [(1, [0.2, 0.0, 0.0]), (1, [-0.25, 0.0, 0.0])]
+    res = score_objects(dets, scene, radius=0.5)
+    assert res.found == (1, 2) and not res.false_positives and not res.missed
+    assert {(m.detection, m.object_id) for m in res.matches} == {(0, 2), (1, 1)}
 
 
 def test_test_viewpoints_four_per_room(apartment):

@@ -71,21 +71,19 @@ class Match(NamedTuple):
 
 
 class ObjectScore(NamedTuple):
-    """Result of scoring localized objects against ground truth.
+    """Result of scoring localized objects against ground truth (``len()`` gives counts).
 
     Attributes:
-        found: ground-truth objects matched by a detection.
-        missed: ground-truth objects no detection matched.
-        false_positives: detections matched to no ground-truth object.
+        found: ids of the ground-truth objects matched by a detection.
+        missed: ids of the ground-truth objects no detection matched.
+        false_positives: indices of the detections matched to no ground-truth object.
         matches: the one-to-one matches.
-        missed_ids: ids of the missed objects.
     """
 
-    found: int
-    missed: int
-    false_positives: int
+    found: tuple[int, ...]
+    missed: tuple[int, ...]
+    false_positives: tuple[int, ...]
     matches: tuple[Match, ...]
-    missed_ids: tuple[int, ...]
 
 
 class TestViewpoints(NamedTuple):
@@ -261,7 +259,7 @@ def score_objects(
         ignore_classes: ground-truth class names not scored (structure by default).
 
     Returns:
-        Found, missed and false-positive counts with the matches.
+        Found and missed object ids, unmatched detection indices and the matches.
     """
     if not radius > 0:
         raise SimError(f"matching radius must be > 0; got {radius}")
@@ -293,11 +291,10 @@ def score_objects(
             if ok[r, c]:
                 matches.append(Match(int(r), gt[c].id, float(dist[r, c])))
     matched = {m.object_id for m in matches}
-    missed_ids = tuple(g.id for g in gt if g.id not in matched)
+    used = {m.detection for m in matches}
     return ObjectScore(
-        found=len(matches),
-        missed=len(missed_ids),
-        false_positives=n_det - len(matches),
+        found=tuple(m.object_id for m in sorted(matches, key=lambda m: m.object_id)),
+        missed=tuple(g.id for g in gt if g.id not in matched),
+        false_positives=tuple(i for i in range(n_det) if i not in used),
         matches=tuple(matches),
-        missed_ids=missed_ids,
     )
