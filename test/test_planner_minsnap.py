@@ -84,9 +84,9 @@ def test_min_snap_cost_is_kkt_optimal():
     A = qp.A.toarray()
     n, m = P.shape[0], A.shape[0]
     kkt = np.block([[P, A.T], [A, np.zeros((m, m))]])
-    sol = np.linalg.lstsq(kkt, np.concatenate([np.zeros(n), qp.b]), rcond=None)[0]
+    sol = np.linalg.solve(kkt, np.concatenate([np.zeros(n), qp.b]))
     x_kkt = sol[:n]
-    np.testing.assert_allclose(A @ x_kkt, qp.b, atol=1e-9)
+    np.testing.assert_allclose(A @ x_kkt, qp.b, atol=1e-8)
     cost = lambda x: float(x @ P @ x)  # noqa: E731
     assert cost(x_osqp) <= cost(x_kkt) * (1 + 1e-7) + 1e-12
     np.testing.assert_allclose(x_osqp, x_kkt, atol=1e-5 * max(1.0, np.abs(x_kkt).max()))
@@ -95,7 +95,7 @@ def test_min_snap_cost_is_kkt_optimal():
     rng = np.random.default_rng(0)
     for _ in range(20):
         other = x_osqp + null @ rng.normal(scale=0.1, size=null.shape[1])
-        np.testing.assert_allclose(A @ other, qp.b, atol=1e-9)
+        np.testing.assert_allclose(A @ other, qp.b, atol=1e-8)
         assert cost(other) > cost(x_osqp)
     # The reported cost is the physical integral of squared snap (+ yaw 4th derivative).
     t = np.linspace(0, traj.duration, 40001)

@@ -110,16 +110,25 @@ class MinSnapConfig:
     kept. Moderate tolerances let ADMM stop early enough for polishing to take over."""
     max_iter: int = 4000
     """OSQP iteration limit per attempt."""
-    constraint_tol: float = 1e-7
-    """Largest accepted constraint residual (physical units: m, m/s, ... rad, rad/s, ...);
-    a solve above it raises :class:`PlannerError`."""
+    constraint_tol: float = 1e-8
+    """Largest accepted constraint residual of the row-equilibrated constraints (each row
+    divided by its largest coefficient; position rows stay in metres or radians); a solve
+    above it raises :class:`PlannerError`."""
     polish: bool = True
     """Run OSQP's solution polishing (an exact KKT solve on the active set)."""
+    polish_refine_iter: int = 100
+    """Iterative-refinement steps of the polishing solve (OSQP's default 3 leaves residuals
+    around 1e-5 on badly conditioned problems; refinement stops early once converged)."""
 
     def __post_init__(self) -> None:
         _positive("MinSnapConfig", constraint_tol=self.constraint_tol)
         if not self.eps or not all(isinstance(e, int | float) and e > 0 for e in self.eps):
             raise PlannerError(f"MinSnapConfig.eps must be positive numbers, got {self.eps!r}")
+        if int(self.polish_refine_iter) != self.polish_refine_iter or self.polish_refine_iter < 0:
+            raise PlannerError(
+                f"MinSnapConfig.polish_refine_iter must be an int >= 0, "
+                f"got {self.polish_refine_iter!r}"
+            )
         if int(self.max_iter) != self.max_iter or self.max_iter < 1:
             raise PlannerError(f"MinSnapConfig.max_iter must be an int >= 1, got {self.max_iter}")
 

@@ -221,13 +221,15 @@ class QPProblem(NamedTuple):
     P: sp.csc_matrix
     """(n, n) cost (symmetric), scaled per output block."""
     A: sp.csc_matrix
-    """(m, n) equality constraints in physical units."""
+    """(m, n) equality constraints, each row divided by its largest physical coefficient."""
     b: npt.NDArray[np.float64]
-    """(m,) right-hand side."""
+    """(m,) right-hand side (divided likewise)."""
     blocks: tuple[tuple[int, int], ...]
     """(offset, n_segments) of each output's coefficients in x."""
     cost_scales: tuple[float, ...]
     """Factor each output's true cost was multiplied by in P."""
+    row_norm: npt.NDArray[np.float64]
+    """(m,) largest physical coefficient of each row (A_physical = diag(row_norm) A)."""
 
 
 def _output_block(
@@ -324,13 +326,19 @@ def build_qp(
             raise PlannerError("waypoints and segment times must be finite")
         if np.any(times <= 0):
             raise PlannerError(f"segment times must be > 0 s, got min {times.min()}")
-    p_blocks, a_rows, a_cols, a_data, b_parts, blocks, scales = [], [], [], [], [], [], []
+    p_rows, p_cols, p_data, a_rows, a_cols, a_data, b_parts = [], [], [], [], [], [], []
+    blocks, scales = [], []
     col_off = 0
     row_off = 0
+    hr, hc = np.nonzero(_H)
+    hv = _H[hr, hc]
     for values, times, continuity in outputs:
         weights, r, c, d, b, n_rows = _output_block(values, times, continuity)
         scale = 1.0 / float(weights.max())
-        p_blocks.append(sp.kron(sp.diags(weights * scale), sp.csc_matrix(_H)))
+        base = col_off + N_COEF * np.arange(len(times))[:, None]
+        p_rows.append((base + hr[None, :]).ravel())
+        p_cols.append((base + hc[None, :]).ravel())
+        p_data.append(((weights * scale)[:, None] * hv[None, :]).ravel())
         a_rows.append(r + row_off)
         a_cols.append(c + col_off)
         a_data.append(d)
@@ -339,12 +347,22 @@ def build_qp(
         scales.append(scale)
         col_off += len(times) * N_COEF
         row_off += n_rows
-    P = sp.block_diag(p_blocks, format="csc")
-    A = sp.csc_matrix(
-        (np.concatenate(a_data), (np.concatenate(a_rows), np.concatenate(a_cols))),
-        shape=(row_off, col_off),
+    P = sp.csc_matrix(
+        (np.concatenate(p_data), (np.concatenate(p_rows), np.concatenate(p_cols))),
+        shape=(col_off, col_off),
     )
-    return QPProblem(P, A, np.concatenate(b_parts), tuple(blocks), tuple(scales))
+    rows = np.concatenate(a_rows)
+    data = np.concatenate(a_data)
+    # Row equilibration: every constraint's largest coefficient becomes 1 (the physical
+    # derivative rows carry factors T^-r * r!-like numbers).
+    row_norm = np.zeros(row_off)
+    np.maximum.at(row_norm, rows, np.abs(data))
+    row_norm[row_norm == 0] = 1.0
+    A = sp.csc_matrix(
+        (data / row_norm[rows], (rows, np.concatenate(a_cols))), shape=(row_off, col_off)
+    )
+    b_all = np.concatenate(b_parts) / row_norm
+    return QPProblem(P, A, b_all, tuple(blocks), tuple(scales), row_norm)
 
 
 def _solve(solver: osqp.OSQP, qp: QPProblem) -> tuple[npt.NDArray[np.float64], str, float]:
@@ -407,7 +425,7 @@ def solve_min_snap(
                 eps_rel=float(eps),
                 max_iter=int(config.max_iter),
                 polishing=bool(config.polish),
-                polish_refine_iter=20,
+                polish_refine_iter=int(config.polish_refine_iter),
             )
             x, status, residual = _solve(solver, qp)
             attempts.append(f"eps {eps:g}: {status!r}, residual {residual:.3g}")
@@ -424,11 +442,11 @@ def solve_min_snap(
         )
     pieces = []
     cost = 0.0
+    px = qp.P @ x
     for (off, n_seg), scale in zip(qp.blocks, qp.cost_scales, strict=True):
         sl = slice(off, off + n_seg * N_COEF)
-        xb = x[sl]
-        pieces.append(xb.reshape(n_seg, N_COEF))
-        cost += float(xb @ (qp.P[sl, sl] @ xb)) / scale
+        pieces.append(x[sl].reshape(n_seg, N_COEF))
+        cost += float(x[sl] @ px[sl]) / scale
     yaw_t = np.asarray(yaw_times, dtype=np.float64).reshape(-1)
     yaw = PiecewisePolynomial(pieces[-1][:, :, None].copy(), yaw_t.copy())
     if len(pieces) == 4:
