@@ -54,7 +54,8 @@ DEFAULT_HFOV_DEG = 90.0
 DEFAULT_FLIGHT_HEIGHT = 1.5
 """Flight height assumed when neither planner nor mapper parameters give one, metres."""
 HFOV_KEYS = ("hfov_deg", "camera_hfov_deg", "fov_deg", "hfov")
-"""Sim parameter names searched, in order, for the camera's horizontal FOV in degrees."""
+"""Sim parameter names searched, in order, for the camera's horizontal FOV in degrees
+(``ap_sim.config.SimConfig.hfov_deg`` first)."""
 N_VIEW_FIGURES = 3
 """Ground truth vs rendered test views drawn in ``views.png``."""
 FREE_SPACE_RESOLUTION = 0.1
@@ -130,8 +131,8 @@ def hfov_deg(sim_params: Mapping[str, Any] | None) -> float:
 
 
 def flight_height(params: Mapping[str, Mapping[str, Any]]) -> float:
-    """Flight height in metres: the planner's, else the mapper's, else 1.5 m."""
-    for node in ("ap_planner", "ap_mapper"):
+    """Flight height in metres: the planner's, else the mapper's, else the sim's, else 1.5."""
+    for node in ("ap_planner", "ap_mapper", "ap_sim"):
         x = _number(params.get(node), "flight_height")
         if math.isfinite(x):
             return x

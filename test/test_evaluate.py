@@ -226,4 +226,5 @@ def test_parameter_lookups():
     assert hfov_deg(None) == 90.0
     assert flight_height({"ap_planner": {"flight_height": 1.1}}) == 1.1
     assert flight_height({"ap_mapper": {"flight_height": "1.3"}, "ap_planner": {}}) == 1.3
+    assert flight_height({"ap_sim": {"flight_height": 1.4}}) == 1.4
     assert flight_height({}) == 1.5
