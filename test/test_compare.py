@@ -216,3 +216,24 @@ def test_run_grid_reuses_finished_runs_and_forwards_ctrl_c(grid, tmp_path, monke
     assert statuses[1].returncode == 130 and "interrupted" in statuses[1].message
     assert marker.read_text() == "stopped"
     assert "exploring" in (tmp_path / "logs" / "0_frontier_0.log").read_text()
+
+
+def test_bench_explore_reports_budget_fractions_and_time_split(grid, capsys):
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_explore.py"
+    spec = importlib.util.spec_from_file_location("bench_explore", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    run = load_run(grid / "0_frequency_0")
+    assert bench.found_at_budget(run, 24.0) == {"25%": 1, "50%": 3, "100%": 5}
+    t = bench.time_split(run)  # elapsed 10, 20, 30 s; no recorded parts
+    assert t["total"] == pytest.approx(10.0) and t["other"] == pytest.approx(10.0)
+    assert t["train_s"] == 0.0
+    code = bench.main(["--scenes", "0", "1", "--distance-budget", "24", "--out", str(grid),
+                       "--no-run"])
+    out = capsys.readouterr().out
+    assert code == 0
+    assert "| 0 | frequency | 0 | 1 | 3 | 5 | 8 | 18.0 | 3 |" in out
+    assert "| 1 | pi | 0 | 3 | 5 | 5 | 10 |" in out  # 6 m: the 4 m row
+    assert (grid / "bench.json").exists()
