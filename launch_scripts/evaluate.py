@@ -38,6 +38,7 @@ from launch_scripts.report import (
 __all__ = [
     "CheckpointEvaluation",
     "EvaluationError",
+    "RunEnd",
     "SessionLike",
     "build_record",
     "evaluate_checkpoint",
@@ -140,8 +141,38 @@ def flight_height(params: Mapping[str, Mapping[str, Any]]) -> float:
 
 
 # ---------------------------------------------------------------------------- iterations
-def iteration_rows(events: Sequence[Any]) -> tuple[IterationRow, ...]:
+class RunEnd(NamedTuple):
+    """The state at the end of the exploration: what the last iteration's flight led to."""
+
+    distance_m: float
+    """Distance flown by the end, metres."""
+    objects_found: int
+    """Ground-truth objects localized by the end."""
+    train_steps: int
+    """Mapper training steps by the end."""
+    sim: Mapping[str, str]
+    """The sim's last ``/diagnostics`` figures (for ``flight_s``)."""
+
+
+def _event_state(ev: Any) -> RunEnd:
+    p = getattr(ev, "planner", None) or {}
+    return RunEnd(
+        distance_m=_float(getattr(ev, "distance_m", 0.0), 0.0),
+        objects_found=max(0, int(_number(p, "objects_found", 0.0))),
+        train_steps=max(0, int(_float(getattr(ev, "train_steps", 0), 0.0))),
+        sim=dict(getattr(ev, "sim", None) or {}),
+    )
+
+
+def iteration_rows(events: Sequence[Any], end: RunEnd | None = None) -> tuple[IterationRow, ...]:
     """One :class:`IterationRow` per planner iteration event, parsed defensively.
+
+    The monitor records an event when the planner publishes iteration ``k``: its chosen
+    candidate's information and its timings (``train_wait_s``, ``render_s``, ``plan_s``),
+    with the state *before* flying it. A row holds the state *after* the flight, as the
+    report's schema says: distance flown, objects found, train steps and ``flight_s`` are taken
+    from the next event, and for the last iteration from ``end`` (the end of the run; without
+    it, from the event itself). ``elapsed_s`` is the time the iteration was planned.
 
     Missing or unparsable figures become nan (information) or 0 (counts, timings). Repeated
     or decreasing iteration numbers are dropped and the distance flown is made non-decreasing
@@ -150,44 +181,48 @@ def iteration_rows(events: Sequence[Any]) -> tuple[IterationRow, ...]:
     Args:
         events: IterationEvent-like objects in arrival order. Planner figures read:
             ``best_pi``, ``pi_rgb``, ``pi_depth``, ``pi_semantic``, ``pi_occupancy``,
-            ``objects_found``, ``train_wait_s``, ``render_s``, ``plan_s``; sim: ``flight_s``.
+            ``objects_found``, ``train_wait_s``, ``render_s``, ``plan_s``; sim: ``flight_s``
+            (wall seconds of the last completed flight).
+        end: the state at the end of the exploration.
 
     Returns:
         The rows, strictly increasing in iteration.
     """
-    rows: list[IterationRow] = []
-    last_iteration: int | None = None
-    distance = 0.0
+    kept: list[tuple[int, Any]] = []
     for ev in events:
-        p = dict(getattr(ev, "planner", {}) or {})
-        s = dict(getattr(ev, "sim", {}) or {})
         try:
             iteration = int(ev.iteration)
         except (AttributeError, TypeError, ValueError):
             continue
-        if last_iteration is not None and iteration <= last_iteration:
-            continue
-        distance = max(distance, _float(getattr(ev, "distance_m", 0.0), 0.0))
-        steps = _float(getattr(ev, "train_steps", 0), 0.0)
+        if not kept or iteration > kept[-1][0]:
+            kept.append((iteration, ev))
+    rows: list[IterationRow] = []
+    distance = 0.0
+    for i, (iteration, ev) in enumerate(kept):
+        p = dict(getattr(ev, "planner", None) or {})
+        if i + 1 < len(kept):
+            after = _event_state(kept[i + 1][1])
+        else:
+            after = end if end is not None else _event_state(ev)
+        distance = max(distance, after.distance_m, 0.0)
         rows.append(
             IterationRow(
                 iteration=iteration,
                 distance_m=distance,
-                objects_found=max(0, int(_number(p, "objects_found", 0.0))),
+                objects_found=after.objects_found,
                 best_pi=_number(p, "best_pi"),
                 pi_rgb=_number(p, "pi_rgb"),
                 pi_depth=_number(p, "pi_depth"),
                 pi_semantic=_number(p, "pi_semantic"),
                 pi_occupancy=_number(p, "pi_occupancy"),
-                train_steps=max(0, int(steps)),
+                train_steps=after.train_steps,
                 elapsed_s=max(0.0, _float(getattr(ev, "elapsed_s", 0.0), 0.0)),
                 train_s=max(0.0, _number(p, "train_wait_s", 0.0)),
                 render_s=max(0.0, _number(p, "render_s", 0.0)),
                 plan_s=max(0.0, _number(p, "plan_s", 0.0)),
-                flight_s=max(0.0, _number(s, "flight_s", 0.0)),
+                flight_s=max(0.0, _number(after.sim, "flight_s", 0.0)),
             )
         )
-        last_iteration = iteration
     return tuple(rows)
 
 
@@ -379,6 +414,25 @@ def _terminated(session: SessionLike) -> bool:
     return str(getattr(session.outcome, "reason", "")).startswith("planner terminated")
 
 
+def _run_end(
+    monitor: Any, events: Sequence[Any], path: np.ndarray, objects: Sequence[GroundTruthObject]
+) -> RunEnd:
+    """The end state: the monitor's last figures, else the flown path's length."""
+    figure = getattr(monitor, "figure", None)
+    figures = getattr(monitor, "figures", None)
+    last = _event_state(events[-1]) if events else RunEnd(0.0, 0, 0, {})
+    length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()) if len(path) > 1 else 0.0
+    distance = _float(figure("ap_sim", "distance_flown")) if callable(figure) else math.nan
+    steps = _float(figure("ap_mapper", "train_steps")) if callable(figure) else math.nan
+    sim = dict(figures.get("ap_sim", {})) if isinstance(figures, Mapping) else last.sim
+    return RunEnd(
+        distance_m=max(last.distance_m, distance if math.isfinite(distance) else length),
+        objects_found=sum(o.found for o in objects),
+        train_steps=max(last.train_steps, int(steps) if math.isfinite(steps) else 0),
+        sim=sim,
+    )
+
+
 def build_record(session: SessionLike) -> tuple[RunRecord, tuple[str, ...]]:
     """The :class:`RunRecord` of a finished session, plus notes for people.
 
@@ -394,12 +448,13 @@ def build_record(session: SessionLike) -> tuple[RunRecord, tuple[str, ...]]:
     settings = session.settings
     params = session.params
     data = session.data
-    rows = iteration_rows(list(getattr(data, "events", []) or []))
+    events = list(getattr(data, "events", []) or [])
     path4 = np.asarray(getattr(data, "path", np.zeros((0, 4))), np.float64)
     path = path4.reshape(-1, 4)[:, 1:4] if path4.size else np.zeros((0, 3))
     monitor = getattr(data, "monitor", None)
     detections = monitor.detections(tuple(session.ignore_classes)) if monitor else []
     objects, records = score_detections(detections, scene, settings.match_radius_m)
+    rows = iteration_rows(events, _run_end(monitor, events, path, objects))
     height = flight_height(params)
     notes: list[str] = []
     extra: dict[str, float] = {}
@@ -436,7 +491,6 @@ def build_record(session: SessionLike) -> tuple[RunRecord, tuple[str, ...]]:
         for key in ("frames", "dropped"):
             if isinstance(getattr(monitor, key, None), int):
                 extra[f"object_map_{key}"] = getattr(monitor, key)
-    events = list(getattr(data, "events", []) or [])
     if events:
         extra["steps_per_s"] = _number(events[-1].mapper, "steps_per_s")
     sim_params = params.get("ap_sim") or {}

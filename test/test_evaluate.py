@@ -20,6 +20,7 @@ from ap_sim.camera import RaycastCamera
 from ap_sim.generator import ApartmentConfig, generate_apartment
 from ap_sim.ground_truth import ground_truth_objects, test_viewpoints
 from launch_scripts.evaluate import (
+    RunEnd,
     build_record,
     evaluate_session,
     flight_height,
@@ -87,15 +88,33 @@ def _events():
         planner={"best_pi": "0.5", "pi_rgb": "0.1", "pi_depth": "0.2", "pi_semantic": "0.05",
                  "pi_occupancy": "0.02", "objects_found": "2", "train_wait_s": "1.5",
                  "render_s": "0.7", "plan_s": "0.2", "terminated": "false"},
-        mapper={"steps_per_s": "12.5"}, sim={"flight_s": "4.0"},
+        mapper={"steps_per_s": "12.5"}, sim={"flight_s": "9.9"},  # the spin, not a flight
     )
     second = SimpleNamespace(
         iteration=2, elapsed_s=20.0, distance_m=4.5, train_steps=210,
-        planner={"best_pi": "0.05", "pi_rgb": "nan", "objects_found": "4", "render_s": "x",
+        planner={"best_pi": "0.05", "pi_rgb": "nan", "objects_found": "3", "render_s": "x",
                  "terminated": "true"},
-        mapper={}, sim={},
+        mapper={}, sim={"flight_s": "4.0"},
     )
     return [first, second]
+
+
+class _FakeMonitor:
+    """Shaped like launch_scripts.monitor.RunMonitor after the run."""
+
+    def __init__(self, dets):
+        self.dets, self.frames, self.dropped = list(dets), 9, 1
+        self.figures = {"ap_sim": {"distance_flown": "6.0", "flight_s": "3.0"},
+                        "ap_mapper": {"train_steps": "400"}}
+
+    def detections(self, ignore_classes=()):
+        return list(self.dets)
+
+    def figure(self, node, key, default=float("nan")):
+        try:
+            return float(self.figures[node][key])
+        except KeyError:
+            return default
 
 
 def _session(scene, run_dir, checkpoint, dets, mesh_resolution=0.2):
@@ -113,7 +132,7 @@ def _session(scene, run_dir, checkpoint, dets, mesh_resolution=0.2):
         ignore_classes=(1, 2, 3),
         data=SimpleNamespace(
             events=_events(), path=path,
-            monitor=SimpleNamespace(detections=lambda ignore: list(dets), frames=9, dropped=1),
+            monitor=_FakeMonitor(dets),
         ),
         outcome=SimpleNamespace(checkpoint=checkpoint, wall_s=42.0,
                                 reason="planner terminated (predictive information stayed low)"),
@@ -144,9 +163,9 @@ def test_report_with_checkpoint(scene, checkpoint, tmp_path):
     assert metrics["terminated"] is True
     assert metrics["wall_time_s"] == 42.0
     assert metrics["seed"] == 3 and metrics["scene"] == "0" and metrics["planner"] == "pi"
-    assert metrics["distance_m"] == 4.5
+    assert metrics["distance_m"] == 6.0  # the sim's at the end, after the last flight
     assert metrics["time_split_s"] == {"train_s": 1.5, "render_s": 0.7, "plan_s": 0.2,
-                                       "flight_s": 4.0}
+                                       "flight_s": 7.0}
     assert metrics["extra"]["checkpoint_train_steps"] == 8
     assert metrics["extra"]["mesh_vertices"] > 0
     assert metrics["extra"]["object_map_frames"] == 9
@@ -156,8 +175,13 @@ def test_report_with_checkpoint(scene, checkpoint, tmp_path):
         assert (tmp_path / name).stat().st_size > 0, name
     assert (tmp_path / "mesh.ply").read_bytes().startswith(b"ply\n")
     rows = read_iterations(tmp_path / "iterations.csv")
-    assert [r.objects_found for r in rows] == [2, 4]
-    assert [r.train_steps for r in rows] == [100, 210]
+    # each row: the chosen path's information, then the state after flying it
+    assert [r.best_pi for r in rows] == [0.5, 0.05]
+    assert [r.distance_m for r in rows] == [4.5, 6.0]
+    assert [r.objects_found for r in rows] == [3, 4]
+    assert [r.train_steps for r in rows] == [210, 400]
+    assert [r.flight_s for r in rows] == [4.0, 3.0]
+    assert [r.elapsed_s for r in rows] == [10.0, 20.0]
 
 
 def test_views_are_ground_truth_at_the_sim_camera(scene, checkpoint, tmp_path):
@@ -208,15 +232,22 @@ def test_iteration_rows_are_parsed_defensively():
     events.insert(1, SimpleNamespace(iteration=1, elapsed_s=11.0, distance_m=9.0,
                                      train_steps=0, planner={}, mapper={}, sim={}))
     events.append(SimpleNamespace(iteration=3, elapsed_s=30.0, distance_m=4.0,
-                                  train_steps="bad", planner=None, mapper={}, sim={}))
+                                  train_steps="bad", planner=None, mapper={}, sim=None))
     rows = iteration_rows(events)
-    assert [r.iteration for r in rows] == [1, 2, 3]
-    assert [r.distance_m for r in rows] == [2.0, 4.5, 4.5]  # never decreasing
+    assert [r.iteration for r in rows] == [1, 2, 3]  # the repeated iteration 1 is dropped
+    assert [r.distance_m for r in rows] == [4.5, 4.5, 4.5]  # never decreasing
+    assert [r.objects_found for r in rows] == [3, 0, 0]
+    assert [r.train_steps for r in rows] == [210, 0, 0]
     assert rows[0].train_s == 1.5 and rows[0].flight_s == 4.0 and rows[0].pi_depth == 0.2
+    assert rows[0].elapsed_s == 10.0
     assert math.isnan(rows[1].pi_rgb) and math.isnan(rows[1].pi_depth)
-    assert rows[1].render_s == 0.0 and rows[1].objects_found == 4
-    assert rows[2].train_steps == 0 and rows[2].objects_found == 0
+    assert rows[1].render_s == 0.0 and rows[1].flight_s == 0.0
     assert math.isnan(rows[2].best_pi)
+    end = RunEnd(distance_m=7.0, objects_found=5, train_steps=300, sim={"flight_s": "2"})
+    last = iteration_rows(events, end)[-1]
+    assert (last.distance_m, last.objects_found, last.train_steps, last.flight_s) == (
+        7.0, 5, 300, 2.0)
+    assert iteration_rows([]) == ()
 
 
 def test_parameter_lookups():
