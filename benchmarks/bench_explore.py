@@ -60,16 +60,23 @@ def found_at_budget(run: RunResult, budget_m: float) -> dict[str, int]:
 def time_split(run: RunResult) -> dict[str, float]:
     """Mean wall time per iteration, seconds: each part, ``other`` and ``total``.
 
-    ``total`` is the mean gap between consecutive iterations' elapsed times (the first
-    iteration, which includes start-up and the initial spin, counts only when it is alone).
+    ``total`` is the mean gap between consecutive planning times (``elapsed_s``); the gap
+    after iteration k holds its flight and iteration k+1's wait for training, rendering and
+    planning, and the parts are averaged over the same iterations. A run with one iteration
+    reports that iteration (its ``elapsed_s`` includes start-up and the initial spin).
     """
     rows = run.iterations
     if not rows:
         return {k: math.nan for k in (*PARTS, "other", "total")}
     elapsed = np.array([r.elapsed_s for r in rows], dtype=np.float64)
-    use = rows[1:] if len(rows) > 1 else rows
-    total = float(np.mean(np.diff(elapsed))) if len(rows) > 1 else float(elapsed[0])
-    out = {k: float(np.mean([getattr(r, k) for r in use])) for k in PARTS}
+    if len(rows) > 1:
+        before, after = rows[1:], rows[:-1]
+        total = float(np.mean(np.diff(elapsed)))
+    else:
+        before = after = rows
+        total = float(elapsed[0] + rows[0].flight_s)
+    out = {k: float(np.mean([getattr(r, k) for r in before])) for k in PARTS[:3]}
+    out["flight_s"] = float(np.mean([r.flight_s for r in after]))
     out["other"] = max(0.0, total - sum(out.values()))
     out["total"] = total
     return out
