@@ -74,6 +74,9 @@ class MapperConfig:
     """Near plane along the ray, metres."""
     far: float = 12.0
     """Far limit along the ray, metres."""
+    grid_transmittance: bool = False
+    """Rendering also stops sampling where the occupancy grid's density estimate makes a ray
+    opaque (faster; off by default: the EMA-max estimate overshoots early in training)."""
     transmittance_eps: float = 1e-3
     """Early termination: samples after the transmittance fell below this get no weight."""
     lr_grid: float = 1e-2

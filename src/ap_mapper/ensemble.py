@@ -49,13 +49,19 @@ class Ensemble(nn.Module):
         compact: bool = True,
         jitter: bool = False,
         generator: torch.Generator | None = None,
+        t_max: torch.Tensor | None = None,
     ) -> RenderOutput:
-        """Render rays with member k (samples placed with its own grid)."""
+        """Render rays with member k (samples placed with its own grid).
+
+        With t_max (training: observed depth + margin) the grid's transmittance is never used;
+        otherwise only when cfg.grid_transmittance.
+        """
         cfg = self.cfg
         samples = sample_rays(
             rays, self.grids[k], n_samples=n_samples or cfg.render_samples,
             min_step=cfg.min_step, near=cfg.near, far=cfg.far, generator=generator,
-            jitter=jitter,
+            jitter=jitter, t_max=t_max,
+            grid_transmittance=t_max is None and cfg.grid_transmittance,
         )
         return render_rays(
             self.members[k], rays, samples, transmittance_eps=cfg.transmittance_eps,

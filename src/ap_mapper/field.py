@@ -48,6 +48,25 @@ def sh_encode(d: Tensor) -> Tensor:
     )
 
 
+class _TruncExp(torch.autograd.Function):
+    """exp with a clamped forward and a clamped but never zero gradient (Instant-NGP)."""
+
+    @staticmethod
+    def forward(ctx, x: Tensor) -> Tensor:  # noqa: D102
+        ctx.save_for_backward(x)
+        return torch.exp(x.clamp(max=15.0))
+
+    @staticmethod
+    def backward(ctx, g: Tensor) -> Tensor:  # noqa: D102
+        (x,) = ctx.saved_tensors
+        return g * torch.exp(x.clamp(-15.0, 15.0))
+
+
+def trunc_exp(x: Tensor) -> Tensor:
+    """exp(min(x, 15)) whose gradient stays exp(clamp(x, -15, 15)) (no dead zone)."""
+    return _TruncExp.apply(x)
+
+
 class SemanticField(nn.Module):
     """One ensemble member: density MLP of two hidden layers, colour and class heads.
 
@@ -90,7 +109,7 @@ class SemanticField(nn.Module):
         """
         h = self.density_mlp(self.encoding(x))
         # Truncated exponential with a negative bias: a fresh field is thin (~0.37 / m).
-        sigma = torch.exp(torch.clamp(h[:, 0] - 1.0, max=12.0))
+        sigma = trunc_exp(h[:, 0] - 1.0)
         return sigma, h[:, 1:]
 
     def heads(self, geo: Tensor, d: Tensor) -> tuple[Tensor, Tensor]:

@@ -163,13 +163,18 @@ def sample_rays(
     far: float,
     generator: torch.Generator | None = None,
     jitter: bool = False,
+    t_max: Tensor | None = None,
+    grid_transmittance: bool = True,
 ) -> Samples:
     """Place a fixed number of samples per ray in the occupied part of the ray.
 
-    A coarse march at half the voxel size finds the occupied stretches before the grid's
-    density estimate makes the ray opaque; the n_samples fine samples are spread uniformly over
-    that active length with spacing max(min_step, active_length / n_samples). Samples past the
-    active length are padding (valid=False).
+    A coarse march at half the voxel size finds the occupied stretches (and, with
+    grid_transmittance, stops where the grid's density estimate makes the ray opaque); the
+    n_samples fine samples are spread uniformly over that active length with spacing
+    max(min_step, active_length / n_samples). Samples past the active length are padding
+    (valid=False). Training passes t_max (observed depth plus a margin) and no grid
+    transmittance: sampling must not follow the model's own density there, or an early
+    over-estimate truncates rays before the true surface and the depth loss feeds it back.
 
     Args:
         rays: R rays.
@@ -180,6 +185,8 @@ def sample_rays(
         far: far limit, metres.
         generator: random generator for jitter.
         jitter: stratified random offsets (training) instead of interval midpoints.
+        t_max: (R,) optional per-ray limit on the distance, metres.
+        grid_transmittance: stop at the grid's opaque point (rendering).
 
     Returns:
         Samples with shapes (R, S).
@@ -187,6 +194,8 @@ def sample_rays(
     dev = rays.origins.device
     r = rays.origins.shape[0]
     t0, t1 = ray_aabb(rays, grid.bounds_min, grid.bounds_max, near, far)
+    if t_max is not None:
+        t1 = torch.minimum(t1, t_max)
     cs = grid.voxel_size * 0.5
     diag = float((grid.bounds_max - grid.bounds_min).norm())
     m = int(math.ceil(min(diag, far - near) / cs)) + 1
@@ -201,8 +210,11 @@ def sample_rays(
     dens_e = torch.where(occ_e, grid.density[idx], torch.zeros_like(ends))
     occ = (occ_e[:, :-1] | occ_e[:, 1:]) & (seg_len > 0)
     tau = torch.maximum(dens_e[:, :-1], dens_e[:, 1:]) * seg_len
-    tau_before = torch.cumsum(tau, dim=1) - tau
-    active = occ & (tau_before < -math.log(_COARSE_EPS))
+    if grid_transmittance:
+        tau_before = torch.cumsum(tau, dim=1) - tau
+        active = occ & (tau_before < -math.log(_COARSE_EPS))
+    else:
+        active = occ
     act_len = torch.where(active, seg_len, torch.zeros_like(seg_len))
     cum = torch.cumsum(act_len, dim=1)  # (R, M)
     total = cum[:, -1]

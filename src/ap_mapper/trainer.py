@@ -120,12 +120,18 @@ class Trainer:
         u = torch.as_tensor(batch.u, device=dev)
         v = torch.as_tensor(batch.v, device=dev)
         rays = pixel_rays(u, v, batch.K, torch.as_tensor(batch.T_world_cam, device=dev))
+        depth_t = torch.as_tensor(batch.depth, device=dev)
+        # Depth-guided range: free space up to the observed surface plus two voxels.
+        t_max = torch.where(
+            torch.isfinite(depth_t) & (depth_t > 0),
+            depth_t / rays.z_scale + 2.0 * cfg.voxel_size,
+            torch.full_like(depth_t, cfg.far),
+        )
         out = self.ensemble.render_member(
             k, rays, n_samples=cfg.train_samples, compact=False, jitter=True,
-            generator=self._gen,
+            generator=self._gen, t_max=t_max,
         )
         rgb_t = torch.as_tensor(batch.rgb, device=dev)
-        depth_t = torch.as_tensor(batch.depth, device=dev)
         sem_t = torch.as_tensor(batch.semantic, device=dev)
         rgb_l = (out.rgb - rgb_t).abs().mean()
         valid = torch.isfinite(depth_t) & (depth_t > 0)
