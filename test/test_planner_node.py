@@ -250,3 +250,22 @@ def test_python_m_ap_planner_exits_cleanly_on_sigint(ros_env):
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_first_iteration_waits_for_initial_steps_and_reports_timing(ros_ctx):
+    from ap_msgs_py.runtime import spin_until
+
+    planner, helper, ex = _setup(ros_ctx, wait_train_steps=10, initial_train_steps=500)
+    sim = FakeSim(helper)
+    mapper = FakeMapper(helper)
+    mapper.steps = 100  # enough for later iterations, not for the first one
+    assert not spin_until(ex, lambda: len(sim.trajectories) > 0, 1.5)
+    mapper.steps = 600
+    assert spin_until(ex, lambda: len(sim.trajectories) >= 1, 20.0)
+    mapper.steps = 20  # later iterations only need wait_train_steps
+    assert spin_until(ex, lambda: len(sim.trajectories) >= 2, 20.0)
+    assert spin_until(ex, lambda: any(d["iteration"] == "2" for d in mapper.planner_diag), 3.0)
+    d = next(d for d in mapper.planner_diag if d["iteration"] == "1")
+    # The first plan waited (most of the 1.5 s above) for the initial training steps.
+    assert float(d["train_wait_s"]) >= 0.8
+    assert float(d["plan_s"]) > 0 and float(d["render_s"]) >= 0

@@ -342,6 +342,8 @@ class PlannerConfig:
     """Obstacle inflation in cells when ``dilation_radius`` is 0."""
     wait_train_steps: int = 0
     """Mapper train steps since its last frame before planning (0 = don't wait)."""
+    initial_train_steps: int = 0
+    """Train steps to wait for before the first iteration instead (0 = wait_train_steps)."""
     render_timeout_s: float = 10.0
     """Time to wait for a render reply, s."""
     render_retries: int = 2
@@ -370,7 +372,8 @@ class PlannerConfig:
             sample_rate=self.sample_rate,
             tick_period_s=self.tick_period_s,
         )
-        for name in ("wait_train_steps", "render_retries", "max_iterations"):
+        counts = ("wait_train_steps", "initial_train_steps", "render_retries", "max_iterations")
+        for name in counts:
             value = getattr(self, name)
             if int(value) != value or value < 0:
                 raise PlannerError(f"PlannerConfig.{name} must be an int >= 0, got {value!r}")

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -81,6 +82,14 @@ class PlannerNode(Node):
         self.expected_id = 0  # the sim's initial spin is trajectory 0
         self.sim_done = False
         self.sim_done_time_ns = 0
+        # Wall-clock split of each iteration, published on /diagnostics: waiting for the
+        # mapper's training, rendering (waiting for replies), planning compute, and the flight
+        # of the previous trajectory.
+        self._t_published = time.monotonic()
+        self._t_sim_done = time.monotonic()
+        self._t_plan_start = time.monotonic()
+        self._plan_compute_s = 0.0
+        self.timing = {"train_wait_s": 0.0, "render_s": 0.0, "plan_s": 0.0, "flight_s": 0.0}
         self.mapper_steps: int | None = None
         self.mapper_steps_time_ns = 0
         self.grid = None
@@ -169,6 +178,7 @@ class PlannerNode(Node):
         if tid == self.expected_id and is_terminal(status) and not self.sim_done:
             self.sim_done = True
             self.sim_done_time_ns = self._now_ns()
+            self._t_sim_done = time.monotonic()
 
     def _on_odometry(self, msg: Odometry) -> None:
         try:
@@ -231,6 +241,7 @@ class PlannerNode(Node):
             return
         self.scored.append(ent)
         if len(self.scored) == len(self.proposal.candidates):
+            t_choose = time.monotonic()
             try:
                 rec = self.pi.choose(
                     self.proposal,
@@ -242,6 +253,7 @@ class PlannerNode(Node):
             except PlannerError as err:
                 self._error(f"scoring failed: {err}")
                 rec = self.pi.fallback(self.proposal, [], f"scoring failed ({err})")
+            self._plan_compute_s += time.monotonic() - t_choose
             self._finish(rec)
         else:
             self._request(new=True)
@@ -279,19 +291,27 @@ class PlannerNode(Node):
             return False
         if self.config.planner != "pi" and self.baseline is None:
             return False
-        if self.config.wait_train_steps > 0:
+        needed = self.config.wait_train_steps
+        if self.iteration == 0 and self.config.initial_train_steps > 0:
+            needed = self.config.initial_train_steps
+        if needed > 0:
             if self.mapper_steps is None or self.mapper_steps_time_ns < self.sim_done_time_ns:
                 return False
-            if self.mapper_steps < self.config.wait_train_steps:
+            if self.mapper_steps < needed:
                 return False
         return True
 
     def _plan(self) -> None:
         start = np.asarray(self.body.position, dtype=np.float64)
         yaw0 = float(quaternion_to_yaw(self.body.quaternion))
+        self._t_plan_start = time.monotonic()
+        self.timing["train_wait_s"] = self._t_plan_start - self._t_sim_done
+        self.timing["flight_s"] = self._t_sim_done - self._t_published
+        self._plan_compute_s = 0.0
         try:
             if self.pi is not None:
                 proposal = self.pi.propose(self.grid, start, yaw0)
+                self._plan_compute_s += time.monotonic() - self._t_plan_start
                 if proposal.spin_only:
                     self._finish(self.pi.spin_record(proposal))
                     return
@@ -312,6 +332,11 @@ class PlannerNode(Node):
         self.request_deadline_ns = self._now_ns() + int(self.config.render_timeout_s * 1e9)
 
     def _finish(self, rec: IterationRecord) -> None:
+        total = time.monotonic() - self._t_plan_start
+        if self.pi is None:
+            self._plan_compute_s = total
+        self.timing["plan_s"] = self._plan_compute_s
+        self.timing["render_s"] = max(total - self._plan_compute_s, 0.0)
         self.proposal = None
         self.scored = []
         self.iteration = rec.iteration
@@ -342,6 +367,7 @@ class PlannerNode(Node):
             self.state = "waiting"
             return
         self.state = "waiting"
+        self._t_published = time.monotonic()
         self.pub_traj.publish(msg)
         self.pub_path.publish(path)
         self._publish_diagnostics()
@@ -390,6 +416,7 @@ class PlannerNode(Node):
             "state": self.state,
             "fallbacks": self.fallbacks,
             "errors": self.errors,
+            **{k: round(v, 4) for k, v in self.timing.items()},
         }
         level = WARN if rec is not None and rec.warning else OK
         message = rec.warning if rec is not None else ""
