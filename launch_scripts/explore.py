@@ -106,6 +106,7 @@ def node_parameters(
     *,
     scene_spec: str,
     bounds: tuple[Sequence[float], Sequence[float]],
+    n_classes: int,
     planner: str,
     seed: int,
     run_dir: Path,
@@ -117,6 +118,7 @@ def node_parameters(
         **profile["mapper"],
         "bounds_min": lo,
         "bounds_max": hi,
+        "num_classes": int(n_classes),
         "checkpoint_path": str(run_dir / "checkpoint.pt"),
         "seed": int(seed),
     }
@@ -205,6 +207,7 @@ def _explore(args: argparse.Namespace) -> int:
         profile,
         scene_spec=args.scene,
         bounds=(scene.bounds[0], scene.bounds[1]),
+        n_classes=len(scene.class_names),
         planner=args.planner,
         seed=args.seed,
         run_dir=run_dir.resolve(),

@@ -1,0 +1,48 @@
+# Sized so a full exploration of the default apartment finishes in minutes on two CPU cores:
+# fewer candidates and views than the paper, smaller training images, the simulator running
+# faster than real time while the planner waits for a fixed number of training steps.
+sim:
+  width: 160
+  height: 120
+  hfov_deg: 90.0
+  camera_rate_hz: 2.0
+  time_scale: 3.0
+  spin_duration_s: 8.0
+  flight_height: 1.5
+mapper:
+  train_width: 80
+  train_height: 60
+  render_width: 32
+  render_height: 24
+  max_views: 400
+  view_batch: 40
+  max_keyframes: 400
+  train_rays: 1024
+  flight_height: 1.5
+  voxel_size: 0.2
+  num_threads: 2
+planner:
+  n_candidates: 10
+  n_views: 8
+  flight_height: 1.5
+  cruise_speed: 0.5
+  acceleration: 1.0
+  deceleration: 1.0
+  w_rgb: 1.0
+  w_depth: 1.0
+  w_semantic: 3.0
+  w_occupancy: 2.0
+  threshold: 0.15
+  patience: 5
+  wait_train_steps: 100
+  initial_train_steps: 300
+  render_timeout_s: 30.0
+  max_iterations: 40
+run:
+  final_train_steps: 300
+  max_wall_s: 540.0
+  max_iterations: 40
+  eval_width: 64
+  eval_height: 48
+  eval_views_per_room: 4
+  mesh_resolution: 0.1

@@ -1,0 +1,48 @@
+# The paper's values (He et al., arXiv 2310.09892): two ensemble members, 20 candidates x 20
+# views, 4000 initial and 2000 per-iteration training steps, 0.2 m voxels, 1.5 m flight height,
+# 0.5 m/s cruise with 1 m/s^2 ramps, PI weights 1/1/3/2, threshold 0.15. Real time. Slow on a
+# CPU: meant for a GPU machine.
+sim:
+  width: 320
+  height: 240
+  hfov_deg: 90.0
+  camera_rate_hz: 5.0
+  time_scale: 1.0
+  spin_duration_s: 8.0
+  flight_height: 1.5
+mapper:
+  member_widths: [1.0, 0.5]
+  train_width: 160
+  train_height: 120
+  render_width: 32
+  render_height: 24
+  max_views: 400
+  max_keyframes: 500
+  train_rays: 1024
+  flight_height: 1.5
+  voxel_size: 0.2
+planner:
+  n_candidates: 20
+  n_views: 20
+  flight_height: 1.5
+  cruise_speed: 0.5
+  acceleration: 1.0
+  deceleration: 1.0
+  w_rgb: 1.0
+  w_depth: 1.0
+  w_semantic: 3.0
+  w_occupancy: 2.0
+  threshold: 0.15
+  patience: 5
+  wait_train_steps: 2000
+  initial_train_steps: 4000
+  render_timeout_s: 120.0
+  max_iterations: 100
+run:
+  final_train_steps: 2000
+  max_wall_s: 14400.0
+  max_iterations: 100
+  eval_width: 160
+  eval_height: 120
+  eval_views_per_room: 4
+  mesh_resolution: 0.05

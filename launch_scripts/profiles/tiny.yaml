@@ -1,0 +1,47 @@
+# Tests: a couple of iterations on the default apartment with 32x24 images and a few hundred
+# training steps. Finishes in about a minute on two cores.
+sim:
+  width: 32
+  height: 24
+  camera_rate_hz: 2.0
+  time_scale: 8.0
+  spin_duration_s: 4.0
+  flight_height: 1.5
+  wait_for_subscribers_s: 20.0
+mapper:
+  train_width: 32
+  train_height: 24
+  render_width: 16
+  render_height: 12
+  max_views: 64
+  view_batch: 16
+  max_keyframes: 60
+  train_rays: 256
+  train_samples: 16
+  render_samples: 16
+  flight_height: 1.5
+  voxel_size: 0.2
+  occ_warmup_steps: 32
+  publish_period_s: 0.5
+  num_threads: 1
+planner:
+  n_candidates: 3
+  n_views: 3
+  flight_height: 1.5
+  wait_train_steps: 20
+  initial_train_steps: 40
+  render_timeout_s: 20.0
+  max_iterations: 2
+  cruise_speed: 1.0
+  acceleration: 2.0
+  deceleration: 2.0
+  yaw_rate: 2.0
+  yaw_acceleration: 2.0
+run:
+  final_train_steps: 20
+  max_wall_s: 180.0
+  max_iterations: 2
+  eval_width: 32
+  eval_height: 24
+  eval_views_per_room: 1
+  mesh_resolution: 0.25

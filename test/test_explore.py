@@ -1,0 +1,227 @@
+"""The launcher: profiles, parameters, an end-to-end tiny run, node death and Ctrl-C."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from launch_scripts import explore
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_every_shipped_profile_loads_with_all_sections() -> None:
+    for name in ("tiny", "default", "paper"):
+        profile = explore.load_profile(name)
+        assert set(profile) == {"sim", "mapper", "planner", "run"}
+        explore.RunSettings(**profile["run"])
+
+
+def test_paper_profile_has_the_papers_values() -> None:
+    p = explore.load_profile("paper")
+    assert p["planner"]["n_candidates"] == 20 and p["planner"]["n_views"] == 20
+    assert p["planner"]["cruise_speed"] == 0.5 and p["planner"]["flight_height"] == 1.5
+    assert p["mapper"]["voxel_size"] == 0.2
+    assert (p["planner"]["w_rgb"], p["planner"]["w_depth"]) == (1.0, 1.0)
+    assert (p["planner"]["w_semantic"], p["planner"]["w_occupancy"]) == (3.0, 2.0)
+
+
+def test_unknown_profile_and_sections_are_clear_errors(tmp_path) -> None:
+    with pytest.raises(explore.LaunchError, match="profile 'nope' not found"):
+        explore.load_profile("nope")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("sim: {}\nmapperr: {}\n")
+    with pytest.raises(explore.LaunchError, match="unknown sections"):
+        explore.load_profile(str(bad))
+
+
+def test_node_parameters_fix_scene_bounds_seed_and_planner(tmp_path) -> None:
+    profile = explore.load_profile("tiny")
+    params = explore.node_parameters(
+        profile,
+        scene_spec="3",
+        bounds=((-1, -2, 0), (4, 5, 3)),
+        n_classes=17,
+        planner="frontier",
+        seed=9,
+        run_dir=tmp_path,
+    )
+    assert params["ap_sim"]["scene"] == "3"
+    assert params["ap_mapper"]["bounds_min"] == [-1.0, -2.0, 0.0]
+    assert params["ap_mapper"]["num_classes"] == 17
+    assert params["ap_planner"]["planner"] == "frontier" and params["ap_planner"]["seed"] == 9
+    path = explore.write_params_file(tmp_path / "p.yaml", params)
+    data = yaml.safe_load(path.read_text())
+    assert data["ap_mapper"]["ros__parameters"]["checkpoint_path"].endswith("checkpoint.pt")
+
+
+def _children(pid: int) -> dict[int, str]:
+    """Direct children of ``pid``: pid -> command line."""
+    out: dict[int, str] = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+            ppid = int(stat.rsplit(")", 1)[1].split()[1])
+            if ppid == pid:
+                out[int(entry.name)] = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except (FileNotFoundError, ProcessLookupError, IndexError, ValueError):
+            continue
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def _launch(tmp_path: Path, *extra: str) -> subprocess.Popen[str]:
+    env = dict(os.environ)
+    env["PYTHONUNBUFFERED"] = "1"
+    return subprocess.Popen(
+        [sys.executable, "-m", "launch_scripts.explore", "--profile", "tiny", "--out",
+         str(tmp_path / "run"), "--no-eval", "--domain-id", str(150 + os.getpid() % 50),
+         *extra],
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def _wait_children(proc: subprocess.Popen[str], n: int, timeout_s: float) -> dict[int, str]:
+    deadline = time.monotonic() + timeout_s
+    kids: dict[int, str] = {}
+    while time.monotonic() < deadline and proc.poll() is None:
+        kids = {p: c for p, c in _children(proc.pid).items() if " -m ap_" in c}
+        if len(kids) >= n:
+            # Give the nodes a moment to be up (imports, first frames).
+            time.sleep(3.0)
+            return kids
+        time.sleep(0.1)
+    raise AssertionError(f"launcher did not start {n} nodes: {kids}; rc={proc.poll()}")
+
+
+@pytest.mark.ros
+def test_killing_a_node_stops_the_launcher_with_its_name(tmp_path) -> None:
+    proc = _launch(tmp_path)
+    try:
+        kids = _wait_children(proc, 3, 60)
+        mapper = next(p for p, c in kids.items() if "-m ap_mapper" in c)
+        os.kill(mapper, signal.SIGKILL)
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode == 1
+        assert "node 'ap_mapper' killed by signal 9" in err
+        assert not any(_alive(p) for p in kids)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+@pytest.mark.ros
+def test_ctrl_c_leaves_no_child_behind(tmp_path) -> None:
+    proc = _launch(tmp_path)
+    try:
+        kids = _wait_children(proc, 3, 60)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode == 130, err
+        assert "interrupted" in err
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and any(_alive(p) for p in kids):
+            time.sleep(0.1)
+        assert not any(_alive(p) for p in kids)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+@pytest.mark.ros
+def test_tiny_exploration_end_to_end_and_bag_replays_into_a_fresh_mapper(tmp_path) -> None:
+    run = tmp_path / "run"
+    domain = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
+    code = explore.main(
+        ["--profile", "tiny", "--single-process", "--out", str(run), "--quiet",
+         "--domain-id", str(domain)]
+    )
+    assert code == 0
+    for name in ("params.yaml", "metrics.json", "iterations.csv", "checkpoint.pt"):
+        assert (run / name).is_file(), name
+    assert list(run.glob("*.png")), "no plots"
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["objects"]["total"] > 0
+    assert len(metrics["iterations"]) >= 1 if "iterations" in metrics else True
+    rows = (run / "iterations.csv").read_text().strip().splitlines()
+    assert len(rows) >= 2  # header + at least one iteration
+    bag = run / "bag"
+    assert bag.is_dir() and any(bag.glob("*.mcap"))
+    _replay_into_fresh_mapper(bag, run)
+
+
+def _replay_into_fresh_mapper(bag: Path, run: Path) -> None:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import PointCloud2
+
+    from ap_mapper.node import MapperNode
+    from ap_msgs_py import topics
+    from ap_msgs_py.geometry import matrices_to_pose_array
+    from ap_msgs_py.runtime import parameters_from_dict, spin_until
+    from launch_scripts.replay import replay
+
+    params = yaml.safe_load((run / "params.yaml").read_text())["ap_mapper"]["ros__parameters"]
+    params = {**params, "checkpoint_path": "", "resume": False}
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    mapper = MapperNode(context=context, parameter_overrides=parameters_from_dict(params))
+    client = rclpy.create_node("replay_client", context=context)
+    try:
+        executor.add_node(mapper)
+        replies: list[PointCloud2] = []
+        client.create_subscription(PointCloud2, topics.RENDER_INFO, replies.append, 10)
+        pub = client.create_publisher(type(matrices_to_pose_array([], 0, "map")),
+                                      topics.RENDER_VIEWS, 10)
+        executor.add_node(client)
+        # Plays the observation topics into the fresh mapper (spins the executor itself).
+        stats = replay(
+            bag,
+            context=context,
+            executor=executor,
+            rate=None,
+            topics=[topics.COLOR, topics.DEPTH, topics.SEMANTIC, topics.CAMERA_INFO,
+                    topics.CAMERA_POSE],
+        )
+        assert sum(stats.counts.values()) > 0
+        assert spin_until(executor, lambda: mapper.frames_received > 0, 20.0)
+        import numpy as np
+
+        poses = np.repeat(np.eye(4)[None], 3, axis=0)
+        poses[:, :3, 3] = [[0.0, 0.0, 1.5], [0.5, 0.0, 1.5], [0.0, 0.5, 1.5]]
+        pub.publish(matrices_to_pose_array(poses, 424242, "map"))
+        assert spin_until(executor, lambda: bool(replies), 60.0)
+        reply = replies[0]
+        assert reply.header.stamp.nanosec == 424242 and reply.width * reply.height == 3
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        for node in (mapper, client):
+            close = getattr(node, "close", None)
+            if callable(close):
+                close()
+            node.destroy_node()
+        context.try_shutdown()
