@@ -30,6 +30,8 @@ class MapperConfig:
     """Width of the images answered on /mapper/render/image/*, pixels."""
     image_height: int = 120
     """Height of the images answered on /mapper/render/image/*, pixels."""
+    hfov_deg: float = 90.0
+    """Horizontal field of view used until the first camera_info arrives, degrees."""
     max_views: int = 400
     """Maximum number of poses in one render request; larger requests are dropped."""
     view_batch: int = 40
@@ -152,7 +154,7 @@ class MapperConfig:
             raise MapperError(f"hash_log2_table must be in [10, 24], got {self.hash_log2_table}")
         positive_floats = (
             "voxel_size", "hash_cell_size", "min_step", "near", "lr_grid", "lr_mlp",
-            "max_depth", "min_rgb_var", "min_depth_var", "publish_period_s",
+            "max_depth", "min_rgb_var", "hfov_deg", "min_depth_var", "publish_period_s",
             "diagnostics_period_s",
         )
         for name in positive_floats:

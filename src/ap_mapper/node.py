@@ -1,0 +1,343 @@
+"""ROS 2 node `ap_mapper`: observations in, online training thread, render replies, maps out.
+
+Callbacks only translate messages (ap_msgs_py) and call the core (Trainer, information,
+freespace); training runs in a plain thread so ingestion and render requests stay responsive.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+from geometry_msgs.msg import PoseArray, PoseStamped
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from std_srvs.srv import Trigger
+
+from ap_mapper.checkpoint import restore_checkpoint, save_checkpoint
+from ap_mapper.config import MapperConfig
+from ap_mapper.errors import MapperError
+from ap_mapper.freespace import (
+    VOXEL_DTYPE,
+    classify_voxels,
+    height_slice,
+    occupied_centers,
+    occupied_voxels,
+)
+from ap_mapper.information import MODALITIES, pixel_entropies, view_information
+from ap_mapper.keyframes import Frame
+from ap_mapper.trainer import Trainer
+from ap_msgs_py import topics
+from ap_msgs_py.camera import CameraModel, camera_info_to_model
+from ap_msgs_py.diagnostics import figures_to_diagnostics
+from ap_msgs_py.geometry import pose_array_to_matrices, pose_stamped_to_matrix
+from ap_msgs_py.image import array_to_image, image_to_array
+from ap_msgs_py.occupancy import grid_to_occupancy
+from ap_msgs_py.point_cloud import array_to_cloud
+from ap_msgs_py.runtime import declare_config, qos, run_nodes, stamp_to_ns
+from ap_msgs_py.sync import ExactStampSynchronizer
+
+INFO_DTYPE = np.dtype(
+    [("x", np.float32), ("y", np.float32), ("z", np.float32)]
+    + [(f"{m}_{k}", np.float32) for m in MODALITIES for k in ("marginal", "conditional")]
+)
+"""Fields of /mapper/render/info (docs/INTERFACES.md)."""
+
+_KEYS = ("color", "depth", "semantic", "pose")
+
+
+def scale_intrinsics(model: CameraModel, width: int, height: int) -> np.ndarray:
+    """(3, 3) intrinsics of the camera at another resolution (same field of view)."""
+    K = np.array(model.K, dtype=np.float64)
+    sx, sy = width / model.width, height / model.height
+    K[0, 0], K[0, 2], K[1, 1], K[1, 2] = K[0, 0] * sx, K[0, 2] * sx, K[1, 1] * sy, K[1, 2] * sy
+    return K
+
+
+class MapperNode(Node):
+    """The mapper: owns one Trainer; see docs/ap_mapper.md for topics and parameters."""
+
+    def __init__(self, *, context=None, parameter_overrides=None) -> None:
+        super().__init__("ap_mapper", context=context, parameter_overrides=parameter_overrides)
+        self.cfg: MapperConfig = declare_config(self, MapperConfig)
+        cfg = self.cfg
+        torch.set_num_threads(cfg.num_threads)
+        self.trainer = Trainer(cfg)
+        if cfg.resume and os.path.exists(cfg.checkpoint_path):
+            restore_checkpoint(self.trainer, cfg.checkpoint_path)
+            self.get_logger().info(
+                f"resumed from {cfg.checkpoint_path}: {self.trainer.steps} steps, "
+                f"{len(self.trainer.keyframes)} keyframes"
+            )
+        self.camera = CameraModel.from_hfov(
+            cfg.train_width, cfg.train_height, math.radians(cfg.hfov_deg)
+        )
+        self.have_camera_info = False
+        self.sync = ExactStampSynchronizer(_KEYS, queue_size=10)
+        self.dropped = 0
+        self.dropped_requests = 0
+        self._drop_lock = threading.Lock()
+        ingest = MutuallyExclusiveCallbackGroup()
+        render = MutuallyExclusiveCallbackGroup()
+        maps = MutuallyExclusiveCallbackGroup()
+        sensor = qos("sensor")
+        self.create_subscription(Image, topics.COLOR, lambda m: self._on_obs("color", m),
+                                 sensor, callback_group=ingest)
+        self.create_subscription(Image, topics.DEPTH, lambda m: self._on_obs("depth", m),
+                                 sensor, callback_group=ingest)
+        self.create_subscription(Image, topics.SEMANTIC, lambda m: self._on_obs("semantic", m),
+                                 sensor, callback_group=ingest)
+        self.create_subscription(PoseStamped, topics.CAMERA_POSE,
+                                 lambda m: self._on_obs("pose", m), sensor,
+                                 callback_group=ingest)
+        self.create_subscription(CameraInfo, topics.CAMERA_INFO, self._on_camera_info,
+                                 qos("latched"), callback_group=ingest)
+        self.create_subscription(PoseArray, topics.RENDER_VIEWS, self._on_views,
+                                 qos("reliable"), callback_group=render)
+        self.create_subscription(PoseStamped, topics.RENDER_IMAGE_REQUEST, self._on_image,
+                                 qos("reliable"), callback_group=render)
+        self.info_pub = self.create_publisher(PointCloud2, topics.RENDER_INFO, qos("reliable"))
+        rel = qos("reliable")
+        self.image_pubs = {
+            k: self.create_publisher(Image, name, rel) for k, name in (
+                ("color", topics.RENDER_IMAGE_COLOR), ("depth", topics.RENDER_IMAGE_DEPTH),
+                ("semantic", topics.RENDER_IMAGE_SEMANTIC),
+                ("uncertainty", topics.RENDER_IMAGE_UNCERTAINTY),
+            )
+        }
+        from diagnostic_msgs.msg import DiagnosticArray
+        from nav_msgs.msg import OccupancyGrid
+
+        self.occ_pub = self.create_publisher(OccupancyGrid, topics.OCCUPANCY, qos("latched"))
+        self.vox_pub = self.create_publisher(PointCloud2, topics.VOXELS, qos("latched"))
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, rel)
+        self.create_service(Trigger, topics.SAVE_CHECKPOINT, self._on_save, callback_group=maps)
+        self.create_timer(cfg.diagnostics_period_s, self._publish_diagnostics,
+                          callback_group=maps)
+        self.create_timer(cfg.publish_period_s, self._publish_maps, callback_group=maps)
+        if cfg.checkpoint_period_s > 0 and cfg.checkpoint_path:
+            self.create_timer(cfg.checkpoint_period_s, self._periodic_checkpoint,
+                              callback_group=maps)
+        self._rate_mark = (time.monotonic(), self.trainer.steps)
+        self.steps_per_s = 0.0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._train_loop, name="ap_mapper_train",
+                                        daemon=True)
+        if cfg.train_enabled:
+            self._thread.start()
+        self.get_logger().info(
+            f"ap_mapper on {self.trainer.device}: {len(cfg.member_widths)} members, bounds "
+            f"{cfg.bounds_min}..{cfg.bounds_max}, keyframes {cfg.train_width}x{cfg.train_height}"
+        )
+
+    # ------------------------------------------------------------------ lifecycle
+    def close(self) -> None:
+        """Stop the training thread (called before destroy_node)."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=10.0)
+
+    def _train_loop(self) -> None:
+        torch.set_num_threads(self.cfg.num_threads)
+        while not self._stop.is_set():
+            if len(self.trainer.keyframes) == 0:
+                self._stop.wait(0.05)
+                continue
+            try:
+                self.trainer.step()
+            except Exception as err:  # noqa: BLE001 -- keep training alive, report once per error
+                self.get_logger().error(f"training step failed: {err!r}")
+                self._stop.wait(1.0)
+
+    # ------------------------------------------------------------------ ingestion
+    def _drop(self, what: str, why: str, request: bool = False) -> None:
+        with self._drop_lock:
+            if request:
+                self.dropped_requests += 1
+            else:
+                self.dropped += 1
+        self.get_logger().warning(f"dropped {what}: {why}")
+
+    def _on_camera_info(self, msg: CameraInfo) -> None:
+        try:
+            self.camera = camera_info_to_model(msg)
+            self.have_camera_info = True
+        except ValueError as err:
+            self._drop("camera_info", str(err))
+
+    def _on_obs(self, key: str, msg) -> None:
+        before = self.sync.dropped_stale + self.sync.dropped_unmatched
+        matched = self.sync.add(key, stamp_to_ns(msg.header.stamp), msg)
+        lost = self.sync.dropped_stale + self.sync.dropped_unmatched - before
+        if lost > 0:
+            self._drop(f"{lost} unpaired observation message(s)",
+                       "no exact-stamp partner on the other observation topics")
+        if matched is None:
+            return
+        stamp = matched["depth"].header.stamp
+        try:
+            frame = self._to_frame(matched)
+            self.trainer.add_frame(frame)
+        except (MapperError, ValueError) as err:
+            self._drop(f"frame at {stamp.sec}.{stamp.nanosec:09d}", str(err))
+
+    def _to_frame(self, m: dict) -> Frame:
+        if not self.have_camera_info:
+            raise MapperError(f"no {topics.CAMERA_INFO} received yet (intrinsics unknown)")
+        rgb = image_to_array(m["color"])
+        if m["color"].encoding == "bgr8":
+            rgb = rgb[..., ::-1]
+        if rgb.ndim != 3 or m["color"].encoding not in ("rgb8", "bgr8"):
+            raise MapperError(f"colour must be rgb8/bgr8, got {m['color'].encoding}")
+        depth = image_to_array(m["depth"])
+        if depth.dtype != np.float32:
+            raise MapperError(f"depth must be 32FC1, got {m['depth'].encoding}")
+        sem = image_to_array(m["semantic"])
+        if sem.dtype != np.uint16:
+            raise MapperError(f"semantic must be mono16/16UC1, got {m['semantic'].encoding}")
+        T = pose_stamped_to_matrix(m["pose"])
+        if not np.all(np.isfinite(T)):
+            raise MapperError("camera pose is not finite")
+        cam = self.camera
+        if depth.shape != (cam.height, cam.width):
+            raise MapperError(
+                f"depth is {depth.shape[1]}x{depth.shape[0]}, camera_info says "
+                f"{cam.width}x{cam.height}"
+            )
+        return Frame(np.ascontiguousarray(rgb), depth, sem, cam.K, T)
+
+    # ------------------------------------------------------------------ render requests
+    def _on_views(self, msg: PoseArray) -> None:
+        rid = f"{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}"
+        n = len(msg.poses)
+        if n == 0 or n > self.cfg.max_views:
+            self._drop(f"render request {rid}",
+                       f"{n} poses (expected 1..{self.cfg.max_views})", request=True)
+            return
+        try:
+            T = pose_array_to_matrices(msg)
+            if not np.all(np.isfinite(T)):
+                raise MapperError("non-finite pose")
+            w, h = self.cfg.render_width, self.cfg.render_height
+            renders = self.trainer.render_views(T, w, h, scale_intrinsics(self.camera, w, h))
+            info = view_information(renders, min_rgb_var=self.cfg.min_rgb_var,
+                                    min_depth_var=self.cfg.min_depth_var)
+        except (MapperError, ValueError) as err:
+            self._drop(f"render request {rid}", str(err), request=True)
+            return
+        out = np.zeros(n, INFO_DTYPE)
+        out["x"], out["y"], out["z"] = T[:, 0, 3], T[:, 1, 3], T[:, 2, 3]
+        for name in INFO_DTYPE.names[3:]:
+            out[name] = getattr(info, name)
+        cloud = array_to_cloud(out, msg.header.stamp, msg.header.frame_id or self.cfg.frame_id)
+        self.info_pub.publish(cloud)
+
+    def _on_image(self, msg: PoseStamped) -> None:
+        rid = f"{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}"
+        try:
+            T = pose_stamped_to_matrix(msg)
+            if not np.all(np.isfinite(T)):
+                raise MapperError("non-finite pose")
+            w, h = self.cfg.image_width, self.cfg.image_height
+            r = self.trainer.render_views(T[None], w, h, scale_intrinsics(self.camera, w, h))
+        except (MapperError, ValueError) as err:
+            self._drop(f"image request {rid}", str(err), request=True)
+            return
+        ent = pixel_entropies(r, min_rgb_var=self.cfg.min_rgb_var,
+                              min_depth_var=self.cfg.min_depth_var)
+        pi = sum(ent[2 * i] - ent[2 * i + 1] for i in range(len(MODALITIES)))[0]
+        rgb = (r.rgb.mean(0)[0].clamp(0, 1) * 255 + 0.5).to(torch.uint8).numpy()
+        depth = r.depth.mean(0)[0].numpy().astype(np.float32)
+        sem = r.semantic.mean(0)[0].argmax(-1).numpy().astype(np.uint16)
+        stamp, frame = msg.header.stamp, msg.header.frame_id or self.cfg.frame_id
+        self.image_pubs["color"].publish(array_to_image(rgb, "rgb8", stamp, frame))
+        self.image_pubs["depth"].publish(array_to_image(depth, "32FC1", stamp, frame))
+        self.image_pubs["semantic"].publish(array_to_image(sem, "mono16", stamp, frame))
+        self.image_pubs["uncertainty"].publish(
+            array_to_image(pi.numpy().astype(np.float32), "32FC1", stamp, frame)
+        )
+
+    # ------------------------------------------------------------------ periodic outputs
+    def _publish_diagnostics(self) -> None:
+        now, steps = time.monotonic(), self.trainer.steps
+        t0, s0 = self._rate_mark
+        if now - t0 > 0:
+            self.steps_per_s = (steps - s0) / (now - t0)
+        self._rate_mark = (now, steps)
+        stats = self.trainer.last_stats
+        figures = {
+            "train_steps": steps,
+            "steps_since_last_frame": self.trainer.steps_since_last_frame(),
+            "frames": self.trainer.frames,
+            "keyframes": len(self.trainer.keyframes),
+            "dropped": self.dropped,
+            "dropped_requests": self.dropped_requests,
+            "loss": stats.loss,
+            "loss_rgb": stats.rgb,
+            "loss_depth": stats.depth,
+            "loss_semantic": stats.semantic,
+            "steps_per_s": round(self.steps_per_s, 2),
+            "device": self.trainer.device,
+        }
+        stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(figures_to_diagnostics("ap_mapper", figures, stamp))
+
+    def _publish_maps(self) -> None:
+        tr, cfg = self.trainer, self.cfg
+        with tr.lock:
+            occupied = [g.occupied().cpu().clone() for g in tr.ensemble.grids]
+        vox = classify_voxels(occupied, tr.observed_mask(), tr.observed.bounds_min.tolist(),
+                              cfg.voxel_size)
+        stamp = self.get_clock().now().to_msg()
+        try:
+            grid = height_slice(vox, cfg.flight_height)
+        except MapperError as err:
+            self.get_logger().error(f"no occupancy slice: {err}")
+            return
+        self.occ_pub.publish(grid_to_occupancy(grid, stamp, cfg.frame_id))
+        centers = occupied_centers(vox)
+        classes = None
+        if len(centers):
+            with tr.lock:
+                classes = tr.ensemble.class_at(torch.as_tensor(centers)).numpy()
+        cloud = occupied_voxels(vox, classes)
+        assert cloud.dtype == VOXEL_DTYPE
+        self.vox_pub.publish(array_to_cloud(cloud, stamp, cfg.frame_id))
+
+    def save(self) -> str:
+        """Save a checkpoint to cfg.checkpoint_path; returns the path."""
+        if not self.cfg.checkpoint_path:
+            raise MapperError("checkpoint_path is empty: set the parameter to save checkpoints")
+        return str(save_checkpoint(self.trainer, self.cfg.checkpoint_path))
+
+    def _on_save(self, request: Trigger.Request, response: Trigger.Response):
+        try:
+            path = self.save()
+            response.success, response.message = True, f"saved {path} at step {self.trainer.steps}"
+        except (MapperError, OSError) as err:
+            response.success, response.message = False, str(err)
+        return response
+
+    def _periodic_checkpoint(self) -> None:
+        try:
+            self.save()
+        except (MapperError, OSError) as err:
+            self.get_logger().error(f"periodic checkpoint failed: {err}")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the mapper until SIGINT/SIGTERM; `--ros-args --params-file f.yaml` works.
+
+    Returns:
+        The exit status.
+    """
+    return run_nodes([lambda ctx: MapperNode(context=ctx)], argv=argv)
+
+
+__all__ = ["MapperNode", "main", "scale_intrinsics"]
