@@ -150,17 +150,25 @@ class RunEnd(NamedTuple):
     """Ground-truth objects localized by the end."""
     train_steps: int
     """Mapper training steps by the end."""
-    sim: Mapping[str, str]
-    """The sim's last ``/diagnostics`` figures (for ``flight_s``)."""
+    flight_s: float = 0.0
+    """Wall seconds of the last flight (0: unknown)."""
 
 
 def _event_state(ev: Any) -> RunEnd:
+    """The state an event reports.
+
+    Its ``flight_s`` is the previous trajectory's flight time: the planner's figure (measured
+    when it starts planning), else the sim's.
+    """
     p = getattr(ev, "planner", None) or {}
+    flight = _number(p, "flight_s")
+    if not math.isfinite(flight):
+        flight = _number(getattr(ev, "sim", None) or {}, "flight_s", 0.0)
     return RunEnd(
         distance_m=_float(getattr(ev, "distance_m", 0.0), 0.0),
         objects_found=max(0, int(_number(p, "objects_found", 0.0))),
         train_steps=max(0, int(_float(getattr(ev, "train_steps", 0), 0.0))),
-        sim=dict(getattr(ev, "sim", None) or {}),
+        flight_s=max(0.0, flight),
     )
 
 
@@ -171,8 +179,9 @@ def iteration_rows(events: Sequence[Any], end: RunEnd | None = None) -> tuple[It
     candidate's information and its timings (``train_wait_s``, ``render_s``, ``plan_s``),
     with the state *before* flying it. A row holds the state *after* the flight, as the
     report's schema says: distance flown, objects found, train steps and ``flight_s`` are taken
-    from the next event, and for the last iteration from ``end`` (the end of the run; without
-    it, from the event itself). ``elapsed_s`` is the time the iteration was planned.
+    from the next event (whose planner measured the flight before planning again), and for the
+    last iteration from ``end`` (the end of the run; without it, from the event itself, with
+    no flight time). ``elapsed_s`` is the time the iteration was planned.
 
     Missing or unparsable figures become nan (information) or 0 (counts, timings). Repeated
     or decreasing iteration numbers are dropped and the distance flown is made non-decreasing
@@ -181,8 +190,8 @@ def iteration_rows(events: Sequence[Any], end: RunEnd | None = None) -> tuple[It
     Args:
         events: IterationEvent-like objects in arrival order. Planner figures read:
             ``best_pi``, ``pi_rgb``, ``pi_depth``, ``pi_semantic``, ``pi_occupancy``,
-            ``objects_found``, ``train_wait_s``, ``render_s``, ``plan_s``; sim: ``flight_s``
-            (wall seconds of the last completed flight).
+            ``objects_found``, ``train_wait_s``, ``render_s``, ``plan_s``, ``flight_s`` (the
+            previous trajectory's flight; the sim's ``flight_s`` when the planner has none).
         end: the state at the end of the exploration.
 
     Returns:
@@ -203,7 +212,7 @@ def iteration_rows(events: Sequence[Any], end: RunEnd | None = None) -> tuple[It
         if i + 1 < len(kept):
             after = _event_state(kept[i + 1][1])
         else:
-            after = end if end is not None else _event_state(ev)
+            after = end if end is not None else _event_state(ev)._replace(flight_s=0.0)
         distance = max(distance, after.distance_m, 0.0)
         rows.append(
             IterationRow(
@@ -220,7 +229,7 @@ def iteration_rows(events: Sequence[Any], end: RunEnd | None = None) -> tuple[It
                 train_s=max(0.0, _number(p, "train_wait_s", 0.0)),
                 render_s=max(0.0, _number(p, "render_s", 0.0)),
                 plan_s=max(0.0, _number(p, "plan_s", 0.0)),
-                flight_s=max(0.0, _number(after.sim, "flight_s", 0.0)),
+                flight_s=after.flight_s,
             )
         )
     return tuple(rows)
@@ -417,19 +426,22 @@ def _terminated(session: SessionLike) -> bool:
 def _run_end(
     monitor: Any, events: Sequence[Any], path: np.ndarray, objects: Sequence[GroundTruthObject]
 ) -> RunEnd:
-    """The end state: the monitor's last figures, else the flown path's length."""
+    """The end state: the monitor's last figures, else the flown path's length.
+
+    The last flight's time is known only if the sim reports ``flight_s`` (the planner measures
+    a flight when it plans the next iteration, which it did not).
+    """
     figure = getattr(monitor, "figure", None)
-    figures = getattr(monitor, "figures", None)
-    last = _event_state(events[-1]) if events else RunEnd(0.0, 0, 0, {})
+    last = _event_state(events[-1]) if events else RunEnd(0.0, 0, 0)
     length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()) if len(path) > 1 else 0.0
     distance = _float(figure("ap_sim", "distance_flown")) if callable(figure) else math.nan
     steps = _float(figure("ap_mapper", "train_steps")) if callable(figure) else math.nan
-    sim = dict(figures.get("ap_sim", {})) if isinstance(figures, Mapping) else last.sim
+    flight = _float(figure("ap_sim", "flight_s"), 0.0) if callable(figure) else 0.0
     return RunEnd(
         distance_m=max(last.distance_m, distance if math.isfinite(distance) else length),
         objects_found=sum(o.found for o in objects),
         train_steps=max(last.train_steps, int(steps) if math.isfinite(steps) else 0),
-        sim=sim,
+        flight_s=max(0.0, flight),
     )
 
 

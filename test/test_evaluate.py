@@ -87,14 +87,14 @@ def _events():
         iteration=1, elapsed_s=10.0, distance_m=2.0, train_steps=100,
         planner={"best_pi": "0.5", "pi_rgb": "0.1", "pi_depth": "0.2", "pi_semantic": "0.05",
                  "pi_occupancy": "0.02", "objects_found": "2", "train_wait_s": "1.5",
-                 "render_s": "0.7", "plan_s": "0.2", "terminated": "false"},
-        mapper={"steps_per_s": "12.5"}, sim={"flight_s": "9.9"},  # the spin, not a flight
+                 "render_s": "0.7", "plan_s": "0.2", "flight_s": "9.9", "terminated": "false"},
+        mapper={"steps_per_s": "12.5"}, sim={},  # flight_s 9.9: the spin, before iteration 1
     )
     second = SimpleNamespace(
         iteration=2, elapsed_s=20.0, distance_m=4.5, train_steps=210,
         planner={"best_pi": "0.05", "pi_rgb": "nan", "objects_found": "3", "render_s": "x",
-                 "terminated": "true"},
-        mapper={}, sim={"flight_s": "4.0"},
+                 "flight_s": "4.0", "terminated": "true"},
+        mapper={}, sim={},
     )
     return [first, second]
 
@@ -243,11 +243,16 @@ def test_iteration_rows_are_parsed_defensively():
     assert math.isnan(rows[1].pi_rgb) and math.isnan(rows[1].pi_depth)
     assert rows[1].render_s == 0.0 and rows[1].flight_s == 0.0
     assert math.isnan(rows[2].best_pi)
-    end = RunEnd(distance_m=7.0, objects_found=5, train_steps=300, sim={"flight_s": "2"})
+    end = RunEnd(distance_m=7.0, objects_found=5, train_steps=300, flight_s=2.0)
     last = iteration_rows(events, end)[-1]
     assert (last.distance_m, last.objects_found, last.train_steps, last.flight_s) == (
         7.0, 5, 300, 2.0)
     assert iteration_rows([]) == ()
+    # the sim's flight_s counts when the planner publishes none
+    sim_only = [SimpleNamespace(iteration=i, elapsed_s=i, distance_m=i, train_steps=0,
+                                planner={}, mapper={}, sim={"flight_s": str(i)})
+                for i in (1, 2)]
+    assert [r.flight_s for r in iteration_rows(sim_only)] == [2.0, 0.0]
 
 
 def test_parameter_lookups():
