@@ -86,7 +86,7 @@ class RunMonitor(Node):
         self.dropped = 0
         self.events: list[IterationEvent] = []
         self._on_iteration = on_iteration
-        self._last_iteration = -1
+        self._last_iteration = 0
         self._camera = None
         self._sync = ExactStampSynchronizer(("depth", "semantic", "pose"), queue_size=20)
         self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diag, 50)

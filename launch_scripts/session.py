@@ -72,9 +72,14 @@ class ExplorationSession:
         self.progress = progress
         self.data = RunData()
         self.outcome = Outcome()
+        from ap_sim.ground_truth import STRUCTURAL_CLASSES, ground_truth_objects
+
         self.ignore_classes = tuple(
-            i for i, n in enumerate(scene.class_names) if n in ("wall", "floor", "ceiling", "door")
+            i for i, n in enumerate(scene.class_names) if n in STRUCTURAL_CLASSES
         )
+        """Class ids never reported as objects (scene structure: walls, floor, ...)."""
+        self.n_objects = len(ground_truth_objects(scene))
+        """Ground-truth objects to localize."""
 
     # ------------------------------------------------------------------ progress
     def _objects_found(self, monitor: RunMonitor) -> int:
@@ -101,7 +106,7 @@ class ExplorationSession:
 
         print(
             f"iter {event.iteration:3d} | dist {event.distance_m:6.1f} m | objects "
-            f"{found:2d}/{len(self.scene.objects)} | PI {f('best_pi')} (rgb {f('pi_rgb')} "
+            f"{found:2d}/{self.n_objects} | PI {f('best_pi')} (rgb {f('pi_rgb')} "
             f"depth {f('pi_depth')} sem {f('pi_semantic')} occ {f('pi_occupancy')}) | steps "
             f"{event.train_steps:6d} | {event.elapsed_s:6.1f} s",
             flush=True,

@@ -259,6 +259,8 @@ def run_nodes(
         print(f"error: {err}", file=sys.stderr)
         code = 1
     finally:
+        for node in nodes:
+            executor.remove_node(node)
         executor.shutdown(timeout_sec=1.0)
         for node in nodes:
             close = getattr(node, "close", None)

@@ -147,6 +147,8 @@ class PlannerNode(Node):
                 PoseStamped, topics.CAMERA_POSE, self._on_pose, _qos(topics.CAMERA_POSE)
             )
         self.timer = self.create_timer(cfg.tick_period_s, self._tick)
+        # Diagnostics also go out periodically, so the state is visible while waiting.
+        self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(
             f"ap_planner ready: planner={cfg.planner}, {cfg.n_candidates} candidates x "
             f"{cfg.n_views} views, wait_train_steps={cfg.wait_train_steps}"
