@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
+import random
 import signal
 import sys
 import threading
@@ -184,10 +184,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _explore(args: argparse.Namespace) -> int:
-    from ap_sim.loaders import load_scene
-
     from ap_msgs_py.runtime import configure_environment
     from ap_sim.errors import SimError
+    from ap_sim.loaders import load_scene
     from launch_scripts.session import ExplorationSession
 
     profile = load_profile(args.profile)
@@ -201,7 +200,11 @@ def _explore(args: argparse.Namespace) -> int:
         scene = load_scene(args.scene)
     except SimError as err:
         raise LaunchError(f"cannot load scene '{args.scene}': {err}") from err
-    domain = args.domain_id if args.domain_id is not None else 100 + os.getpid() % 100
+    # Domains 101..232 are left to runs (tests use 1..100); random so that runs started at
+    # the same time on one host do not hear each other.
+    domain = args.domain_id
+    if domain is None:
+        domain = random.SystemRandom().randint(101, 232)
     configure_environment(domain_id=domain)
     params = node_parameters(
         profile,

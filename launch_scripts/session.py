@@ -292,10 +292,9 @@ class _InProcessNodes:
 
     def start(self) -> None:
         from ap_mapper.node import MapperNode
+        from ap_msgs_py.runtime import parameters_from_dict
         from ap_planner.node import PlannerNode
         from ap_sim.node import SimNode
-
-        from ap_msgs_py.runtime import parameters_from_dict
 
         rclpy.init(context=self._context, signal_handler_options=SignalHandlerOptions.NO)
         classes = {"ap_sim": SimNode, "ap_mapper": MapperNode, "ap_planner": PlannerNode}

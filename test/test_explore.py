@@ -73,7 +73,8 @@ def _children(pid: int) -> dict[int, str]:
             stat = (entry / "stat").read_text()
             ppid = int(stat.rsplit(")", 1)[1].split()[1])
             if ppid == pid:
-                out[int(entry.name)] = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+                cmd = (entry / "cmdline").read_bytes()
+                out[int(entry.name)] = cmd.replace(b"\0", b" ").decode()
         except (FileNotFoundError, ProcessLookupError, IndexError, ValueError):
             continue
     return out

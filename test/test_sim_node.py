@@ -41,7 +41,8 @@ def _setup(ros_ctx, **params):
                                   qos(kind, depth=200 if kind != "latched" else None))
     pub = probe.create_publisher(MultiDOFJointTrajectory, topics.TRAJECTORY, qos("reliable"))
     defaults = dict(scene="0", width=32, height=24, camera_rate_hz=10.0, time_scale=4.0,
-                    spin_duration_s=1.0, wait_for_subscribers_s=3.0, diagnostics_period_s=0.2)
+                    spin_duration_s=1.0, wait_for_subscribers_s=3.0, diagnostics_period_s=0.2,
+                    wait_for_node="")
     defaults.update(params)
     sim = SimNode(context=context, parameter_overrides=parameters_from_dict(defaults))
     executor.add_node(probe)
@@ -177,3 +178,26 @@ def test_bad_scene_fails_with_a_clear_error(ros_ctx, tmp_path):
                 parameter_overrides=parameters_from_dict({"scene": str(tmp_path / "x.glb")}))
     with pytest.raises(ConfigError, match="width"):
         SimNode(context=context, parameter_overrides=parameters_from_dict({"width": 0}))
+
+
+def test_initial_spin_waits_for_the_named_subscriber(ros_ctx):
+    import time
+
+    from rclpy.node import Node
+    from sensor_msgs.msg import Image
+
+    from ap_msgs_py import topics
+    from ap_msgs_py.runtime import qos, spin_until
+    from ap_msgs_py.status import STATUS_SUCCEEDED
+
+    context, executor = ros_ctx
+    # The probe subscribes to colour at once, but the sim waits for a node named "late_mapper".
+    sim, probe, pub, got = _setup(ros_ctx, wait_for_node="late_mapper",
+                                  wait_for_subscribers_s=30.0)
+    assert not spin_until(executor, lambda: len(got["color"]) > 0, 1.5)
+    late = Node("late_mapper", context=context)
+    late.create_subscription(Image, topics.COLOR, lambda m: None, qos("sensor"))
+    executor.add_node(late)
+    t0 = time.monotonic()
+    assert spin_until(executor, lambda: (0, STATUS_SUCCEEDED) in _statuses(got), 20.0)
+    assert got["color"] and time.monotonic() - t0 < 15.0

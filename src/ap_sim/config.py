@@ -38,6 +38,9 @@ class SimConfig:
     """Duration of the initial full turn in place, simulated seconds (0: no spin)."""
     wait_for_subscribers_s: float = 10.0
     """Before the initial spin, wait up to this long (wall seconds) for a colour subscriber."""
+    wait_for_node: str = "ap_mapper"
+    """The colour subscriber to wait for: a node name, or "" for any subscriber (a recorder
+    or viewer that subscribes first would otherwise start the spin before the mapper is up)."""
     publish_ground_truth: bool = True
     """Publish the ground-truth objects (latched MarkerArray)."""
     start_tolerance: float = 0.3

@@ -239,11 +239,19 @@ class SimNode(Node):
         self.trajectories += 1
         self._start(plan, traj_id, "flying")
 
+    def _subscriber_ready(self) -> bool:
+        if not self.config.wait_for_node:
+            return self.count_subscribers(topics.COLOR) > 0
+        return any(
+            info.node_name == self.config.wait_for_node
+            for info in self.get_subscriptions_info_by_topic(topics.COLOR)
+        )
+
     def _tick(self) -> None:
         cfg = self.config
         if self.state == "waiting":
             waited = time.monotonic() - self._started
-            if self.count_subscribers(topics.COLOR) == 0 and waited < cfg.wait_for_subscribers_s:
+            if not self._subscriber_ready() and waited < cfg.wait_for_subscribers_s:
                 return
             if cfg.spin_duration_s > 0:
                 states = spin_states(self.position, self.yaw, cfg.spin_duration_s)
