@@ -34,7 +34,7 @@ class MapperConfig:
     """Horizontal field of view used until the first camera_info arrives, degrees."""
     max_views: int = 400
     """Maximum number of poses in one render request; larger requests are dropped."""
-    view_batch: int = 40
+    view_batch: int = 20
     """Views rendered together in one chunk (bounds memory)."""
     max_keyframes: int = 500
     """Keyframe store capacity; when full a random older frame is replaced."""
@@ -68,7 +68,7 @@ class MapperConfig:
     """Rays per training step and member."""
     train_samples: int = 24
     """Fixed number of samples per ray in training."""
-    render_samples: int = 24
+    render_samples: int = 16
     """Fixed number of samples per ray when rendering."""
     min_step: float = 0.04
     """Smallest spacing of samples along a ray, metres (in occupied space)."""

@@ -136,7 +136,10 @@ def render_information(
     *,
     keep_maps: bool = False,
 ) -> ViewInformation:
-    """Render B poses with every member and compute their entropies.
+    """Render B poses with every member and compute their entropies, cfg.view_batch at a time.
+
+    Only per-view numbers (and, with keep_maps, the pixel maps) are kept, so memory stays
+    bounded by one chunk of renders however many views are requested.
 
     Args:
         trainer_or_ensemble: a Trainer (renders under its lock) or an Ensemble.
@@ -149,9 +152,20 @@ def render_information(
     Returns:
         ViewInformation for the B views.
     """
-    renders = trainer_or_ensemble.render_views(T_world_cam, width, height, K)
     cfg = trainer_or_ensemble.cfg
-    return view_information(
-        renders, keep_maps=keep_maps, min_rgb_var=cfg.min_rgb_var,
-        min_depth_var=cfg.min_depth_var,
+    T = np.asarray(T_world_cam, dtype=np.float64)
+    if T.ndim == 2:
+        T = T[None]
+    parts: list[ViewInformation] = []
+    for b0 in range(0, max(1, T.shape[0]), cfg.view_batch):
+        renders = trainer_or_ensemble.render_views(T[b0:b0 + cfg.view_batch], width, height, K)
+        parts.append(view_information(
+            renders, keep_maps=keep_maps, min_rgb_var=cfg.min_rgb_var,
+            min_depth_var=cfg.min_depth_var,
+        ))
+    values = [np.concatenate([getattr(p, f) for p in parts]) for f in ViewInformation._fields[:-1]]
+    maps = (
+        PixelEntropies(*(torch.cat([p.maps[i] for p in parts]) for i in range(8)))
+        if keep_maps else None
     )
+    return ViewInformation(*values, maps=maps)

@@ -30,7 +30,7 @@ from ap_mapper.freespace import (
     occupied_centers,
     occupied_voxels,
 )
-from ap_mapper.information import MODALITIES, pixel_entropies, view_information
+from ap_mapper.information import MODALITIES, pixel_entropies, render_information
 from ap_mapper.keyframes import Frame
 from ap_mapper.trainer import Trainer
 from ap_msgs_py import topics
@@ -225,9 +225,7 @@ class MapperNode(Node):
             if not np.all(np.isfinite(T)):
                 raise MapperError("non-finite pose")
             w, h = self.cfg.render_width, self.cfg.render_height
-            renders = self.trainer.render_views(T, w, h, scale_intrinsics(self.camera, w, h))
-            info = view_information(renders, min_rgb_var=self.cfg.min_rgb_var,
-                                    min_depth_var=self.cfg.min_depth_var)
+            info = render_information(self.trainer, T, w, h, scale_intrinsics(self.camera, w, h))
         except (MapperError, ValueError) as err:
             self._drop(f"render request {rid}", str(err), request=True)
             return
