@@ -165,8 +165,9 @@ def test_tiny_exploration_end_to_end_and_bag_replays_into_a_fresh_mapper(tmp_pat
         assert (run / name).is_file(), name
     assert list(run.glob("*.png")), "no plots"
     metrics = json.loads((run / "metrics.json").read_text())
-    assert metrics["objects"]["total"] > 0
-    assert len(metrics["iterations"]) >= 1 if "iterations" in metrics else True
+    assert metrics["objects_total"] == 59 and metrics["iterations"] >= 1
+    assert metrics["terminated"] is True
+    assert metrics["reconstruction"]["psnr_db"] > 5.0
     rows = (run / "iterations.csv").read_text().strip().splitlines()
     assert len(rows) >= 2  # header + at least one iteration
     bag = run / "bag"
@@ -176,6 +177,7 @@ def test_tiny_exploration_end_to_end_and_bag_replays_into_a_fresh_mapper(tmp_pat
 
 def _replay_into_fresh_mapper(bag: Path, run: Path) -> None:
     import rclpy
+    from geometry_msgs.msg import PoseArray
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import PointCloud2
 
@@ -196,8 +198,7 @@ def _replay_into_fresh_mapper(bag: Path, run: Path) -> None:
         executor.add_node(mapper)
         replies: list[PointCloud2] = []
         client.create_subscription(PointCloud2, topics.RENDER_INFO, replies.append, 10)
-        pub = client.create_publisher(type(matrices_to_pose_array([], 0, "map")),
-                                      topics.RENDER_VIEWS, 10)
+        pub = client.create_publisher(PoseArray, topics.RENDER_VIEWS, 10)
         executor.add_node(client)
         # Plays the observation topics into the fresh mapper (spins the executor itself).
         stats = replay(
@@ -209,7 +210,7 @@ def _replay_into_fresh_mapper(bag: Path, run: Path) -> None:
                     topics.CAMERA_POSE],
         )
         assert sum(stats.counts.values()) > 0
-        assert spin_until(executor, lambda: mapper.frames_received > 0, 20.0)
+        assert spin_until(executor, lambda: mapper.trainer.frames > 0, 20.0)
         import numpy as np
 
         poses = np.repeat(np.eye(4)[None], 3, axis=0)
