@@ -62,10 +62,10 @@ def time_split(run: RunResult) -> dict[str, float]:
 
     ``total`` is the mean gap between consecutive planning times (``elapsed_s``); the gap
     after iteration k holds its flight and iteration k+1's wait for training, rendering and
-    planning, and the parts are averaged over the same iterations. A run with one iteration
-    reports that iteration (its ``elapsed_s`` includes start-up and the initial spin).
+    planning, and the parts are averaged over the same iterations. Row 0 (the start) is left
+    out; a run with one planned iteration reports that iteration alone.
     """
-    rows = run.iterations
+    rows = [r for r in run.iterations if r.iteration > 0]  # row 0: the start (spin)
     if not rows:
         return {k: math.nan for k in (*PARTS, "other", "total")}
     elapsed = np.array([r.elapsed_s for r in rows], dtype=np.float64)

@@ -172,6 +172,17 @@ def _event_state(ev: Any) -> RunEnd:
     )
 
 
+class _Start(NamedTuple):
+    """The event of iteration 0 (the start) when the monitor recorded none."""
+
+    iteration: int = 0
+    elapsed_s: float = 0.0
+    distance_m: float = 0.0
+    train_steps: int = 0
+    planner: dict[str, str] = {}
+    sim: dict[str, str] = {}
+
+
 def iteration_rows(events: Sequence[Any], end: RunEnd | None = None) -> tuple[IterationRow, ...]:
     """One :class:`IterationRow` per planner iteration event, parsed defensively.
 
@@ -182,6 +193,11 @@ def iteration_rows(events: Sequence[Any], end: RunEnd | None = None) -> tuple[It
     from the next event (whose planner measured the flight before planning again), and for the
     last iteration from ``end`` (the end of the run; without it, from the event itself, with
     no flight time). ``elapsed_s`` is the time the iteration was planned.
+
+    Row 0 is the start of the run (the initial spin; no information): when the planner's
+    iteration 0 was not recorded it is added, holding the state the first planned iteration
+    saw (or, if nothing was planned, the end state), so objects seen before the first flight
+    count at distance 0.
 
     Missing or unparsable figures become nan (information) or 0 (counts, timings). Repeated
     or decreasing iteration numbers are dropped and the distance flown is made non-decreasing
@@ -195,7 +211,7 @@ def iteration_rows(events: Sequence[Any], end: RunEnd | None = None) -> tuple[It
         end: the state at the end of the exploration.
 
     Returns:
-        The rows, strictly increasing in iteration.
+        The rows, strictly increasing in iteration from 0 (empty without events and end).
     """
     kept: list[tuple[int, Any]] = []
     for ev in events:
@@ -205,6 +221,12 @@ def iteration_rows(events: Sequence[Any], end: RunEnd | None = None) -> tuple[It
             continue
         if not kept or iteration > kept[-1][0]:
             kept.append((iteration, ev))
+    if not kept and end is None:
+        return ()
+    if not kept or kept[0][0] > 0:
+        # Iteration 0 is the start (the initial spin): its "after" state is what the first
+        # planned iteration saw, or the end of a run in which nothing was planned.
+        kept.insert(0, (0, _Start()))
     rows: list[IterationRow] = []
     distance = 0.0
     for i, (iteration, ev) in enumerate(kept):
@@ -503,6 +525,7 @@ def build_record(session: SessionLike) -> tuple[RunRecord, tuple[str, ...]]:
         for key in ("frames", "dropped"):
             if isinstance(getattr(monitor, key, None), int):
                 extra[f"object_map_{key}"] = getattr(monitor, key)
+    extra["planning_iterations"] = sum(r.iteration > 0 for r in rows)
     if events:
         extra["steps_per_s"] = _number(events[-1].mapper, "steps_per_s")
     sim_params = params.get("ap_sim") or {}

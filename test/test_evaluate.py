@@ -164,8 +164,9 @@ def test_report_with_checkpoint(scene, checkpoint, tmp_path):
     assert metrics["wall_time_s"] == 42.0
     assert metrics["seed"] == 3 and metrics["scene"] == "0" and metrics["planner"] == "pi"
     assert metrics["distance_m"] == 6.0  # the sim's at the end, after the last flight
-    assert metrics["time_split_s"] == {"train_s": 1.5, "render_s": 0.7, "plan_s": 0.2,
-                                       "flight_s": 7.0}
+    assert metrics["time_split_s"] == pytest.approx(
+        {"train_s": 1.5, "render_s": 0.7, "plan_s": 0.2, "flight_s": 9.9 + 4.0 + 3.0})
+    assert metrics["extra"]["planning_iterations"] == 2
     assert metrics["extra"]["checkpoint_train_steps"] == 8
     assert metrics["extra"]["mesh_vertices"] > 0
     assert metrics["extra"]["object_map_frames"] == 9
@@ -175,13 +176,15 @@ def test_report_with_checkpoint(scene, checkpoint, tmp_path):
         assert (tmp_path / name).stat().st_size > 0, name
     assert (tmp_path / "mesh.ply").read_bytes().startswith(b"ply\n")
     rows = read_iterations(tmp_path / "iterations.csv")
-    # each row: the chosen path's information, then the state after flying it
-    assert [r.best_pi for r in rows] == [0.5, 0.05]
-    assert [r.distance_m for r in rows] == [4.5, 6.0]
-    assert [r.objects_found for r in rows] == [3, 4]
-    assert [r.train_steps for r in rows] == [210, 400]
-    assert [r.flight_s for r in rows] == [4.0, 3.0]
-    assert [r.elapsed_s for r in rows] == [10.0, 20.0]
+    # each row: the chosen path's information, then the state after flying it; row 0 is the
+    # start (the initial spin), with what iteration 1 saw before its flight
+    assert [r.iteration for r in rows] == [0, 1, 2]
+    assert math.isnan(rows[0].best_pi) and [r.best_pi for r in rows[1:]] == [0.5, 0.05]
+    assert [r.distance_m for r in rows] == [2.0, 4.5, 6.0]
+    assert [r.objects_found for r in rows] == [2, 3, 4]
+    assert [r.train_steps for r in rows] == [100, 210, 400]
+    assert [r.flight_s for r in rows] == [9.9, 4.0, 3.0]
+    assert [r.elapsed_s for r in rows] == [0.0, 10.0, 20.0]
 
 
 def test_views_are_ground_truth_at_the_sim_camera(scene, checkpoint, tmp_path):
@@ -233,7 +236,7 @@ def test_iteration_rows_are_parsed_defensively():
                                      train_steps=0, planner={}, mapper={}, sim={}))
     events.append(SimpleNamespace(iteration=3, elapsed_s=30.0, distance_m=4.0,
                                   train_steps="bad", planner=None, mapper={}, sim=None))
-    rows = iteration_rows(events)
+    rows = iteration_rows(events)[1:]  # row 0: the start
     assert [r.iteration for r in rows] == [1, 2, 3]  # the repeated iteration 1 is dropped
     assert [r.distance_m for r in rows] == [4.5, 4.5, 4.5]  # never decreasing
     assert [r.objects_found for r in rows] == [3, 0, 0]
@@ -248,11 +251,20 @@ def test_iteration_rows_are_parsed_defensively():
     assert (last.distance_m, last.objects_found, last.train_steps, last.flight_s) == (
         7.0, 5, 300, 2.0)
     assert iteration_rows([]) == ()
+    # nothing planned: one row 0 with the end state, so the objects seen still count
+    (only,) = iteration_rows([], end)
+    assert (only.iteration, only.distance_m, only.objects_found) == (0, 7.0, 5)
+    # a recorded iteration 0 (the planner's diagnostics before its first plan) is kept as is
+    zero = SimpleNamespace(iteration=0, elapsed_s=3.0, distance_m=0.0, train_steps=0,
+                           planner={"objects_found": "1"}, mapper={}, sim={})
+    with_zero = iteration_rows([zero, *_events()])
+    assert [r.iteration for r in with_zero] == [0, 1, 2]
+    assert with_zero[0].elapsed_s == 3.0 and with_zero[0].objects_found == 2
     # the sim's flight_s counts when the planner publishes none
     sim_only = [SimpleNamespace(iteration=i, elapsed_s=i, distance_m=i, train_steps=0,
                                 planner={}, mapper={}, sim={"flight_s": str(i)})
                 for i in (1, 2)]
-    assert [r.flight_s for r in iteration_rows(sim_only)] == [2.0, 0.0]
+    assert [r.flight_s for r in iteration_rows(sim_only)] == [1.0, 2.0, 0.0]
 
 
 def test_parameter_lookups():
