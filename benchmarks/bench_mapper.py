@@ -31,13 +31,13 @@ def scene_frames(width: int, height: int, n_train: int):
         from ap_sim.generator import ApartmentConfig, generate_apartment
         from ap_sim.ground_truth import test_viewpoints
 
-        scene = generate_apartment(0, ApartmentConfig(width=6.0, depth=5.0))
+        scene = generate_apartment(0, ApartmentConfig())
         cam = RaycastCamera(scene, width, height, K)
         lo, hi = scene.bounds
         test = test_viewpoints(scene, 1.5).poses[:4]
         centre = test[0][:3, 3]
         render = cam.render
-        name = "ap_sim apartment 6x5 m (seed 0), room 1"
+        name = "ap_sim apartment 10x10 m (seed 0), first room"
         num_classes = len(scene.class_names)
     except Exception as err:  # noqa: BLE001 -- fall back to the analytic room
         print(f"(ap_sim unavailable: {err!r}; using the analytic box room)")

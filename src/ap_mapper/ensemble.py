@@ -100,7 +100,8 @@ class Ensemble(nn.Module):
             raise MapperError(f"render_views needs (B, 4, 4) poses, got {tuple(T.shape)}")
         if not torch.isfinite(T).all():
             raise MapperError("render_views got non-finite poses")
-        vb = view_batch or self.cfg.view_batch
+        # Views per chunk: at most view_batch, and about 32k rays (bounds the sampler's memory).
+        vb = max(1, min(view_batch or self.cfg.view_batch, 32768 // (width * height)))
         lock = lock or contextlib.nullcontext
         chunks: list[list[RenderOutput]] = [[] for _ in range(self.n_members)]
         for b0 in range(0, T.shape[0], vb):
