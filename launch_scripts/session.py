@@ -226,7 +226,12 @@ class ExplorationSession:
                     return
                 continue
             if monitor.text("ap_planner", "terminated") == "true":
-                self.outcome.reason = "planner terminated (predictive information stayed low)"
+                why = monitor.text("ap_planner", "stop_reason")
+                self.outcome.reason = (
+                    "planner terminated: predictive information stayed below the threshold"
+                    if why in ("", "low_information")
+                    else f"planner stopped: {why}"
+                )
                 return
             distance = monitor.figure("ap_sim", "distance_flown", 0.0)
             if s.distance_budget_m > 0 and distance >= s.distance_budget_m:

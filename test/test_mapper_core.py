@@ -280,3 +280,17 @@ def test_config_validation():
         MapperConfig(member_widths=())
     with pytest.raises(MapperError, match="resume"):
         MapperConfig(resume=True)
+
+
+def test_solid_uses_opacity_across_a_voxel_not_the_skipping_threshold():
+    from ap_mapper.occupancy import OccupancyGrid
+
+    g = OccupancyGrid((0, 0, 0), (1, 1, 1), 0.5, ref_step=0.04, threshold=0.01)
+    # sigma = 1/m: opacity across 0.5 m = 0.39 -> occupied for skipping, free for planning.
+    g.density.fill_(1.0)
+    g.binary.copy_(g.density * g.ref_step > g.threshold)
+    assert g.occupied().all()
+    assert not g.solid(0.5).any()
+    g.density[0] = 10.0  # opacity 0.99
+    solid = g.solid(0.5)
+    assert solid.reshape(-1)[0] and solid.sum() == 1

@@ -101,6 +101,12 @@ class MapperConfig:
     """During the first steps every voxel is re-evaluated at each update."""
     occ_update_cells: int = 16384
     """Voxels evaluated per update after warm-up (half random, half currently occupied)."""
+    free_alpha: float = 0.5
+    """Planning obstacles: a voxel is occupied when either member's opacity across one voxel,
+    1 - exp(-sigma * voxel_size), exceeds this (empty-space skipping uses occ_threshold)."""
+    hit_occupied: int = 2
+    """Voxels where at least this many observed depth rays ended are obstacles as well,
+    whatever the members say (0 = members only)."""
     observed_stride: int = 2
     """Pixel stride of the depth rays that mark voxels as observed."""
     max_depth: float = 8.0
@@ -150,6 +156,10 @@ class MapperConfig:
                 raise MapperError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.num_classes < 2:
             raise MapperError(f"num_classes must be >= 2, got {self.num_classes}")
+        if not 0.0 < self.free_alpha < 1.0:
+            raise MapperError(f"free_alpha must be in (0, 1), got {self.free_alpha}")
+        if self.hit_occupied < 0:
+            raise MapperError(f"hit_occupied must be >= 0, got {self.hit_occupied}")
         if not 10 <= self.hash_log2_table <= 24:
             raise MapperError(f"hash_log2_table must be in [10, 24], got {self.hash_log2_table}")
         positive_floats = (

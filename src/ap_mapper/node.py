@@ -289,7 +289,11 @@ class MapperNode(Node):
     def _publish_maps(self) -> None:
         tr, cfg = self.trainer, self.cfg
         with tr.lock:
-            occupied = [g.occupied().cpu().clone() for g in tr.ensemble.grids]
+            occupied = [g.solid(cfg.free_alpha).cpu().clone() for g in tr.ensemble.grids]
+            if cfg.hit_occupied > 0:
+                occupied.append(
+                    (tr.observed.hits >= cfg.hit_occupied).reshape(tr.observed.shape).cpu()
+                )
         vox = classify_voxels(occupied, tr.observed_mask(), tr.observed.bounds_min.tolist(),
                               cfg.voxel_size)
         stamp = self.get_clock().now().to_msg()

@@ -129,8 +129,18 @@ class OccupancyGrid(VoxelIndexer):
         self.updates += 1
 
     def occupied(self) -> Tensor:
-        """(X, Y, Z) bool occupancy."""
+        """(X, Y, Z) bool occupancy for empty-space skipping (conservative: low threshold)."""
         return self.binary.reshape(self.shape)
+
+    def solid(self, alpha: float) -> Tensor:
+        """(X, Y, Z) bool: voxels whose opacity across one voxel, 1 - exp(-sigma v), > alpha.
+
+        This is the obstacle test for planning. The skipping test of :meth:`occupied` keeps
+        any voxel that might hold a little density, which would leave no free space at all
+        early in training.
+        """
+        opacity = 1.0 - torch.exp(-self.density * self.voxel_size)
+        return (opacity > alpha).reshape(self.shape)
 
 
 class ObservedGrid(VoxelIndexer):

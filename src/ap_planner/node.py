@@ -82,6 +82,7 @@ class PlannerNode(Node):
         self.expected_id = 0  # the sim's initial spin is trajectory 0
         self.sim_done = False
         self.sim_done_time_ns = 0
+        self.stop_reason = ""
         # Wall-clock split of each iteration, published on /diagnostics: waiting for the
         # mapper's training, rendering (waiting for replies), planning compute, and the flight
         # of the previous trajectory.
@@ -345,6 +346,10 @@ class PlannerNode(Node):
         self.last_record = rec
         limit = self.config.max_iterations
         self.terminated = rec.terminated or (limit > 0 and rec.iteration >= limit)
+        if self.terminated:
+            self.stop_reason = (
+                "low_information" if rec.terminated else f"max_iterations ({limit})"
+            )
         if rec.warning:
             self.get_logger().warning(f"iteration {rec.iteration}: {rec.warning}")
         self._publish_candidates(rec)
@@ -414,6 +419,7 @@ class PlannerNode(Node):
             "pi_occupancy": scores.get("occupancy", math.nan),
             "low_count": rec.low_count if rec is not None else 0,
             "terminated": self.terminated,
+            "stop_reason": self.stop_reason,
             "planner": self.config.planner,
             "state": self.state,
             "fallbacks": self.fallbacks,
