@@ -118,3 +118,31 @@ def test_start_outside_or_far_from_free_space_raises():
     pg2 = build_planning_grid(_grid(data), GridConfig(dilation_cells=0))
     with pytest.raises(PlannerError, match="from known free space"):
         shortest_paths(pg2, _center((5, 5)), snap_radius=1.0)
+
+
+def test_candidate_trajectories_stay_in_traversable_cells_through_a_doorway():
+    """An L-shaped route through a narrow door: the min-snap curve must not cut the corner."""
+    from ap_planner.config import PlannerConfig
+    from ap_planner.grid import build_planning_grid
+    from ap_planner.grid import shortest_paths as dijkstra_paths
+    from ap_planner.planner import TrajectoryBuilder, candidate_to_goal, first_untraversable
+
+    res = 0.2
+    data = np.zeros((30, 30), np.int8)
+    data[15, :] = 100  # a wall along y = 3 m ...
+    data[15, 6:11] = 0  # ... with a 1 m door at x = 1.2..2.2 m
+    grid = build_planning_grid(_grid(data, res), PlannerConfig(dilation_radius=0.3).grid())
+    start = np.array([0.5, 1.0, 1.5])
+    paths = dijkstra_paths(grid, start[:2], snap_radius=0.6)
+    cfg = PlannerConfig()
+    builder = TrajectoryBuilder(cfg.timing(), cfg.yaw())
+    goal = (25, 27)  # far side, to the right: the route turns at the door
+    cand = candidate_to_goal(builder, grid, paths, start, 0.0, goal, 1.5, 6)
+    assert first_untraversable(cand.trajectory, grid, start[:2], 0.0) is None
+    xy = cand.trajectory.sample(np.linspace(0, cand.trajectory.path_duration, 400)).position
+    rc = grid.world_to_cell(xy[:, :2])
+    assert grid.traversable[rc[:, 0], rc[:, 1]].all()
+    # The check itself does find a violation: a straight shot through the wall.
+    straight = builder.build(np.array([[0.5, 1.0, 1.5], [5.0, 5.0, 1.5]]), 0.0)
+    bad = first_untraversable(straight, grid, start[:2], 0.0)
+    assert bad is not None and 2.4 <= bad[1] <= 3.6

@@ -17,11 +17,12 @@ mapper:
   max_views: 400
   view_batch: 40
   max_keyframes: 400
-  train_rays: 1024
+  train_rays: 512
   flight_height: 1.5
   voxel_size: 0.2
   num_threads: 2
 planner:
+  dilation_radius: 0.3
   n_candidates: 10
   n_views: 8
   flight_height: 1.5

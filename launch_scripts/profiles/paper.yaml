@@ -22,6 +22,7 @@ mapper:
   flight_height: 1.5
   voxel_size: 0.2
 planner:
+  dilation_radius: 0.3
   n_candidates: 20
   n_views: 20
   flight_height: 1.5

@@ -25,6 +25,7 @@ mapper:
   publish_period_s: 0.5
   num_threads: 1
 planner:
+  dilation_radius: 0.3
   n_candidates: 3
   n_views: 3
   flight_height: 1.5

@@ -285,9 +285,53 @@ def candidate_to_goal(
     wp[:, :2] = path.waypoints
     wp[:, 2] = flight_height
     wp[0, 2] = start[2]
-    traj = builder.build(wp, yaw0)
-    t, views = sample_views(traj, n_views)
-    return Candidate(wp[-1].copy(), wp, traj, t, views)
+    # The min-snap curve bulges away from the waypoint polyline (most at doorway corners). A
+    # trajectory that leaves the traversable cells gets the midpoints of its segments as extra
+    # waypoints (they lie on line-of-sight segments, so they are traversable) and is solved
+    # again, which pulls it towards the polyline; after MAX_REFINE tries the goal is dropped.
+    for _ in range(MAX_REFINE + 1):
+        traj = builder.build(wp, yaw0)
+        bad = first_untraversable(traj, grid, start[:2], START_CLEARANCE_M)
+        if bad is None:
+            t, views = sample_views(traj, n_views)
+            return Candidate(wp[-1].copy(), wp, traj, t, views)
+        mid = 0.5 * (wp[:-1] + wp[1:])
+        wp = np.insert(wp, np.arange(1, len(wp)), mid, axis=0)
+    raise PlannerError(
+        f"trajectory to {np.round(wp[-1, :2], 2).tolist()} leaves known free space near "
+        f"{np.round(bad, 2).tolist()} even with {len(wp)} waypoints"
+    )
+
+
+MAX_REFINE = 3
+"""Times a candidate's waypoints are densified before the goal is given up."""
+START_CLEARANCE_M = 0.6
+"""Samples this close to the start may lie in inflated cells (the body may start there)."""
+
+
+def first_untraversable(
+    traj: Trajectory, grid: PlanningGrid, start_xy: npt.ArrayLike, clearance: float
+) -> npt.NDArray[np.float64] | None:
+    """First sampled position (every ~2 cm) outside the traversable cells, or None.
+
+    Samples within ``clearance`` metres of ``start_xy`` are exempt: after a collision stop or
+    a spin near a wall the body itself may sit in an inflated cell.
+    """
+    duration = traj.path_duration
+    if duration <= 0:
+        return None
+    peak = max(float(np.abs(traj.sample(np.linspace(0, duration, 50)).velocity).max()), 1e-3)
+    n = int(np.ceil(duration * peak / 0.02)) + 2
+    xy = traj.sample(np.linspace(0.0, duration, n)).position[:, :2]
+    rc = grid.world_to_cell(xy)
+    h, w = grid.shape
+    inside = (rc[:, 0] >= 0) & (rc[:, 0] < h) & (rc[:, 1] >= 0) & (rc[:, 1] < w)
+    ok = np.zeros(len(xy), dtype=bool)
+    ok[inside] = grid.traversable[rc[inside, 0], rc[inside, 1]]
+    ok |= np.linalg.norm(xy - np.asarray(start_xy, dtype=np.float64)[:2], axis=1) <= clearance
+    if ok.all():
+        return None
+    return xy[int(np.argmin(ok))]
 
 
 def spin_candidate(
