@@ -205,3 +205,17 @@ def test_sampled_states_at_rate():
     assert np.diff(states.t).max() <= 1 / 20 + 1e-9
     np.testing.assert_allclose(states.position[-1], [1.0, 1.0, 1.5], atol=1e-8)
     assert N_COEF == 8
+
+
+def test_short_paths_are_stretched_so_the_turn_fits_instead_of_slowing_everything():
+    from ap_planner.config import PlannerConfig
+    from ap_planner.planner import TrajectoryBuilder
+
+    cfg = PlannerConfig(yaw_rate=1.0, yaw_acceleration=1.0)
+    builder = TrajectoryBuilder(cfg.timing(), cfg.yaw())
+    short = builder.build(np.array([[0.0, 0.0, 1.5], [0.2, 0.0, 1.5]]), 0.0)
+    # Path >= 1.5 * 2 pi / 1 rad/s, goal spin ~ 2 pi at 1 rad/s: well under a minute in all.
+    assert 9.0 <= short.path_duration <= 20.0
+    assert short.duration < 40.0
+    st = short.sample(np.linspace(0.0, short.duration, 2000))
+    assert np.abs(st.yaw_rate).max() <= 1.0 + 1e-4

@@ -111,10 +111,14 @@ class MapperConfig:
     """Pixel stride of the depth rays that mark voxels as observed."""
     max_depth: float = 8.0
     """Rays with infinite depth mark voxels observed-free up to this range, metres."""
-    min_rgb_var: float = 1e-4
-    """Variance floor of the rendered colour (per channel), for finite entropies."""
-    min_depth_var: float = 1e-4
-    """Variance floor of the rendered depth, m^2."""
+    min_rgb_var: float = 0.0025
+    """Observation noise of colour, variance per channel (0.05^2, about 13/255 in sigma): added
+    to every member's rendered variance, so the entropies are those of a future *observation*
+    y = f(x) + noise. It sets the scale of the predictive information: members that differ by
+    much less than the noise carry little information, which is what lets the planner's
+    termination threshold be reached."""
+    min_depth_var: float = 0.01
+    """Observation noise of depth, variance in m^2 (0.1 m sigma); see min_rgb_var."""
     checkpoint_path: str = ""
     """File for checkpoints ('' = no periodic checkpoints, service still needs a path)."""
     checkpoint_period_s: float = 0.0

@@ -100,6 +100,28 @@ def sample_views(
     return t, camera_poses(st.position, st.yaw)
 
 
+YAW_MARGIN = 1.5
+"""A path turning ``turns_along_path`` full turns lasts at least this many times the turn at
+the yaw-rate limit (a min-snap yaw profile peaks above its mean rate)."""
+
+
+def stretch_for_yaw(
+    times: npt.NDArray[np.float64], yaw: YawConfig, timing: TimingConfig
+) -> npt.NDArray[np.float64]:
+    """Lengthen short paths so the ballerina turn along them fits the yaw-rate limit.
+
+    Without this, a 0.2 m path with a full turn along it gets a yaw rate of several rad/s,
+    and the uniform slow-down that enforces the limits afterwards stretches the whole
+    trajectory (goal spin included) to minutes.
+    """
+    turn = 2.0 * math.pi * abs(yaw.turns_along_path)
+    need = YAW_MARGIN * turn / timing.yaw_rate if turn > 0 else 0.0
+    total = float(np.sum(times))
+    if total <= 0 or total >= need:
+        return times
+    return times * (need / total)
+
+
 @dataclass(frozen=True)
 class TrajectoryBuilder:
     """Waypoints -> time allocation -> min-snap with ballerina yaw (-> limit-respecting time)."""
@@ -127,7 +149,7 @@ class TrajectoryBuilder:
                 raise PlannerError("a spin in place needs turns_at_goal > 0")
             traj = solve_min_snap(wp, None, plan.waypoints, plan.times, self.solver)
         else:
-            times = segment_times(wp, self.timing)
+            times = stretch_for_yaw(segment_times(wp, self.timing), self.yaw, self.timing)
             plan = ballerina_yaw(times, yaw0, self.yaw, self.timing)
             traj = solve_min_snap(wp, times, plan.waypoints, plan.times, self.solver)
         if self.timing.respect_limits:
