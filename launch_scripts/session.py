@@ -253,6 +253,12 @@ class ExplorationSession:
     ) -> None:
         if self.progress:
             print(f"stopping: {self.outcome.reason}; final training", flush=True)
+        # No more trajectories: the planner goes first, so the final training pass sees the
+        # map of the flight that was scored (and the sim finishes its current trajectory).
+        if inproc is not None:
+            inproc.stop_node("ap_planner")
+        elif "ap_planner" in supervisor.names:
+            supervisor.stop("ap_planner")
         target = monitor.figure("ap_mapper", "train_steps", 0.0) + self.settings.final_train_steps
         deadline = time.monotonic() + 60.0 + self.settings.final_train_steps * 0.5
         while monitor.figure("ap_mapper", "train_steps", 0.0) < target:
@@ -294,6 +300,8 @@ class _InProcessNodes:
         self._thread: threading.Thread | None = None
         self._context = Context()
         self._stop = threading.Event()
+        self._nodes: dict[str, Any] = {}
+        self._executor: MultiThreadedExecutor | None = None
 
     def start(self) -> None:
         from ap_mapper.node import MapperNode
@@ -310,6 +318,8 @@ class _InProcessNodes:
         executor = MultiThreadedExecutor(num_threads=4, context=self._context)
         for node in nodes:
             executor.add_node(node)
+        self._nodes = dict(zip(classes, nodes, strict=True))
+        self._executor = executor
 
         def _spin() -> None:
             try:
@@ -319,7 +329,7 @@ class _InProcessNodes:
                 self.error = err
             finally:
                 executor.shutdown(timeout_sec=1.0)
-                for node in nodes:
+                for node in self._nodes.values():
                     close = getattr(node, "close", None)
                     if callable(close):
                         close()
@@ -327,6 +337,14 @@ class _InProcessNodes:
 
         self._thread = threading.Thread(target=_spin, name="nodes", daemon=True)
         self._thread.start()
+
+    def stop_node(self, name: str) -> None:
+        """Take one node out of the executor and destroy it; the others keep spinning."""
+        node = self._nodes.pop(name, None)
+        if node is None or self._executor is None:
+            return
+        self._executor.remove_node(node)
+        node.destroy_node()
 
     def stop(self) -> None:
         self._stop.set()

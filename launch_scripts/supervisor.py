@@ -63,6 +63,7 @@ class Supervisor:
         self._procs: dict[str, subprocess.Popen[bytes]] = {}
         self._logs: dict[str, IO[bytes]] = {}
         self._stopping = False
+        self._stopped: set[str] = set()
 
     @property
     def names(self) -> list[str]:
@@ -102,6 +103,8 @@ class Supervisor:
         if self._stopping:
             return None
         for name, proc in self._procs.items():
+            if name in self._stopped:
+                continue
             code = proc.poll()
             if code is not None:
                 log = self._log_dir / f"{name}.log" if self._log_dir else None
@@ -117,6 +120,27 @@ class Supervisor:
             return ""
         text = path.read_text(errors="replace").splitlines()
         return "\n".join(text[-lines:])
+
+    def stop(self, name: str, timeout_s: float = 10.0) -> int:
+        """Stop one child (SIGINT, then SIGTERM, then SIGKILL); the others keep running.
+
+        It is no longer reported by :meth:`poll`.
+        """
+        proc = self._procs[name]
+        steps = ((signal.SIGINT, timeout_s), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0))
+        for sig, wait in steps:
+            if proc.poll() is not None:
+                break
+            try:
+                os.killpg(proc.pid, sig)
+            except ProcessLookupError:
+                break
+            try:
+                proc.wait(timeout=wait)
+            except subprocess.TimeoutExpired:
+                continue
+        self._stopped.add(name)
+        return proc.wait()
 
     def stop_all(self, timeout_s: float = 10.0) -> dict[str, int]:
         """SIGINT every child's group, then SIGTERM, then SIGKILL; return their exit codes."""

@@ -49,3 +49,16 @@ def test_stop_all_escalates_when_sigint_is_ignored(tmp_path) -> None:
     codes = sup.stop_all(timeout_s=1.0)
     assert codes["stubborn"] == -signal.SIGTERM
     assert time.monotonic() - t0 < 6
+
+
+def test_stop_one_child_keeps_the_others_and_is_not_reported_dead(tmp_path) -> None:
+    sup = Supervisor(log_dir=tmp_path)
+    sup.start("a", ["python", "-c", "import time; time.sleep(30)"])
+    sup.start("b", ["python", "-c", "import time; time.sleep(30)"])
+    try:
+        time.sleep(0.3)
+        assert sup.stop("a", timeout_s=5) == -signal.SIGINT or not _alive(sup.pid("a"))
+        assert not _alive(sup.pid("a")) and _alive(sup.pid("b"))
+        assert sup.poll() is None
+    finally:
+        sup.stop_all(timeout_s=5)

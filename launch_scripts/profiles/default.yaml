@@ -2,11 +2,12 @@
 # fewer candidates and views than the paper, smaller training images, the simulator running
 # faster than real time while the planner waits for a fixed number of training steps.
 sim:
+  collision_radius: 0.12
   width: 160
   height: 120
   hfov_deg: 90.0
   camera_rate_hz: 2.0
-  time_scale: 3.0
+  time_scale: 6.0
   spin_duration_s: 8.0
   flight_height: 1.5
 mapper:
@@ -22,26 +23,29 @@ mapper:
   voxel_size: 0.2
   num_threads: 2
 planner:
-  dilation_radius: 0.3
+  dilation_radius: 0.25
   n_candidates: 10
   n_views: 8
   flight_height: 1.5
   cruise_speed: 0.5
   acceleration: 1.0
   deceleration: 1.0
+  yaw_rate: 1.5
+  yaw_acceleration: 2.0
   w_rgb: 1.0
   w_depth: 1.0
   w_semantic: 3.0
   w_occupancy: 2.0
   threshold: 0.15
   patience: 5
-  wait_train_steps: 100
-  initial_train_steps: 300
+  wait_train_steps: 60
+  initial_train_steps: 250
+  min_goal_distance: 1.0
   render_timeout_s: 30.0
   max_iterations: 40
 run:
   final_train_steps: 300
-  max_wall_s: 540.0
+  max_wall_s: 470.0
   max_iterations: 40
   eval_width: 64
   eval_height: 48

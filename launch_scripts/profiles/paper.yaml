@@ -3,6 +3,7 @@
 # 0.5 m/s cruise with 1 m/s^2 ramps, PI weights 1/1/3/2, threshold 0.15. Real time. Slow on a
 # CPU: meant for a GPU machine.
 sim:
+  collision_radius: 0.12
   width: 320
   height: 240
   hfov_deg: 90.0
@@ -22,7 +23,7 @@ mapper:
   flight_height: 1.5
   voxel_size: 0.2
 planner:
-  dilation_radius: 0.3
+  dilation_radius: 0.25
   n_candidates: 20
   n_views: 20
   flight_height: 1.5

@@ -1,6 +1,7 @@
 # Tests: a couple of iterations on the default apartment with 32x24 images and a few hundred
 # training steps. Finishes in about a minute on two cores.
 sim:
+  collision_radius: 0.12
   width: 32
   height: 24
   camera_rate_hz: 2.0
@@ -25,7 +26,7 @@ mapper:
   publish_period_s: 0.5
   num_threads: 1
 planner:
-  dilation_radius: 0.3
+  dilation_radius: 0.25
   n_candidates: 3
   n_views: 3
   flight_height: 1.5
