@@ -21,7 +21,7 @@ def _room_grid():
 class FakeSim:
     """Odometry at START, 'succeeded' for the initial spin (id 0) and each trajectory it gets."""
 
-    def __init__(self, node, auto_succeed=True):
+    def __init__(self, node, auto_succeed=True, repeat_initial=True):
         from action_msgs.msg import GoalStatus
         from nav_msgs.msg import Odometry
         from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -34,7 +34,7 @@ class FakeSim:
 
         self.trajectories = []
         self.status_pub = node.create_publisher(
-            GoalStatus, topics.TRAJECTORY_STATUS, qos("reliable")
+            GoalStatus, topics.TRAJECTORY_STATUS, qos("latched")
         )
         odom_pub = node.create_publisher(Odometry, topics.ODOMETRY, qos("sensor"))
         state = BodyState(START, np.array([0, 0, 0, 1.0]), np.zeros(3), np.zeros(3))
@@ -51,7 +51,10 @@ class FakeSim:
         node.create_timer(
             0.05, lambda: odom_pub.publish(state_to_odometry(state, 0, "map", "base_link"))
         )
-        node.create_timer(0.2, lambda: None if self.trajectories else self.succeed(0))
+        if repeat_initial:
+            node.create_timer(0.2, lambda: None if self.trajectories else self.succeed(0))
+        else:
+            self.succeed(0)  # once: a planner that joins later gets it from the latched topic
 
 
 class FakeMapper:
@@ -269,3 +272,22 @@ def test_first_iteration_waits_for_initial_steps_and_reports_timing(ros_ctx):
     # The first plan waited (most of the 1.5 s above) for the initial training steps.
     assert float(d["train_wait_s"]) >= 0.8
     assert float(d["plan_s"]) > 0 and float(d["render_s"]) >= 0
+
+
+def test_planner_that_joins_late_still_sees_the_initial_spin_succeeded(ros_ctx):
+    from rclpy.node import Node
+
+    from ap_msgs_py.runtime import parameters_from_dict, spin_until
+    from ap_planner.node import PlannerNode
+
+    context, executor = ros_ctx
+    helper = Node("fakes_early", context=context)
+    executor.add_node(helper)
+    sim = FakeSim(helper, repeat_initial=False)
+    mapper = FakeMapper(helper)
+    spin_until(executor, lambda: False, 1.0)  # the spin "succeeded" before the planner exists
+    params = {"n_candidates": 2, "n_views": 3, "tick_period_s": 0.05, "seed": 2}
+    planner = PlannerNode(context=context, parameter_overrides=parameters_from_dict(params))
+    executor.add_node(planner)
+    assert spin_until(executor, lambda: len(sim.trajectories) >= 1, 20.0)
+    assert mapper.requests

@@ -123,7 +123,8 @@ TOPICS: dict[str, TopicSpec] = {
         TopicSpec(CAMERA_INFO, "sensor_msgs/msg/CameraInfo", "latched"),
         TopicSpec(CAMERA_POSE, "geometry_msgs/msg/PoseStamped", "sensor"),
         TopicSpec(ODOMETRY, "nav_msgs/msg/Odometry", "sensor"),
-        TopicSpec(TRAJECTORY_STATUS, "action_msgs/msg/GoalStatus", "reliable"),
+        # Latched: a planner that joins late (slow discovery) still learns the last outcome.
+        TopicSpec(TRAJECTORY_STATUS, "action_msgs/msg/GoalStatus", "latched"),
         TopicSpec(GT_OBJECTS, "visualization_msgs/msg/MarkerArray", "latched"),
         TopicSpec(TRAJECTORY, "trajectory_msgs/msg/MultiDOFJointTrajectory", "reliable"),
         TopicSpec(PATH, "nav_msgs/msg/Path", "latched"),
