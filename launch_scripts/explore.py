@@ -217,8 +217,14 @@ def _explore(args: argparse.Namespace) -> int:
     )
     params_file = write_params_file(run_dir / "params.yaml", params)
     (run_dir / "command.json").write_text(
-        json.dumps({"argv": sys.argv, "profile": args.profile, "run": vars(settings)}, indent=1)
+        json.dumps(
+            {"argv": sys.argv, "profile": args.profile, "domain_id": domain,
+             "run": vars(settings)},
+            indent=1,
+        )
     )
+    if not args.quiet:
+        print(f"explore: ROS_DOMAIN_ID={domain}, run directory {run_dir}", flush=True)
     session = ExplorationSession(
         scene=scene,
         run_dir=run_dir,
