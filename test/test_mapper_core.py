@@ -294,3 +294,35 @@ def test_solid_uses_opacity_across_a_voxel_not_the_skipping_threshold():
     g.density[0] = 10.0  # opacity 0.99
     solid = g.solid(0.5)
     assert solid.reshape(-1)[0] and solid.sum() == 1
+
+
+def test_observed_grid_counts_passes_once_per_ray_and_hits_at_the_end():
+    import torch
+
+    from ap_mapper.occupancy import ObservedGrid
+
+    g = ObservedGrid((0, 0, 0), (2, 1, 1), 0.5)
+    origins = torch.tensor([[0.1, 0.25, 0.25]] * 3)
+    dirs = torch.tensor([[1.0, 0.0, 0.0]] * 3)
+    ranges = torch.tensor([1.6, 1.6, 1.6])  # each ray ends in the voxel x = 1.5..2.0
+    g.integrate(origins, dirs, ranges, torch.ones(3, dtype=torch.bool))
+    passes = g.passes.reshape(g.shape)[:, 0, 0].tolist()
+    hits = g.hits.reshape(g.shape)[:, 0, 0].tolist()
+    assert passes == [3, 3, 3, 0]  # crossed once per ray, not once per sample
+    assert hits == [0, 0, 0, 3]
+
+
+def test_planning_obstacles_free_well_seen_space_and_keep_hit_surfaces():
+    import numpy as np
+
+    from ap_mapper.freespace import planning_obstacles
+
+    solid = [np.array([True, True, True, False])]
+    passes = np.array([0, 10, 10, 10])
+    hits = np.array([0, 0, 5, 0])
+    out = planning_obstacles(solid, hits, passes, hit_occupied=2, free_passes=6)
+    combined = np.logical_or.reduce(out)
+    # solid but never crossed: obstacle; solid but crossed 10 times: free; ends of rays: obstacle
+    assert combined.tolist() == [True, False, True, False]
+    only_members = planning_obstacles(solid, hits, passes, hit_occupied=0, free_passes=0)
+    assert np.logical_or.reduce(only_members).tolist() == [True, True, True, False]

@@ -104,6 +104,10 @@ class MapperConfig:
     free_alpha: float = 0.5
     """Planning obstacles: a voxel is occupied when either member's opacity across one voxel,
     1 - exp(-sigma * voxel_size), exceeds this (empty-space skipping uses occ_threshold)."""
+    free_passes: int = 6
+    """Voxels crossed by at least this many observed depth rays that ended beyond them are
+    free unless hit_occupied rays ended in them, whatever the members say: an undertrained
+    member often puts density in space seen only from afar (0 = members only)."""
     hit_occupied: int = 2
     """Voxels where at least this many observed depth rays ended are obstacles as well,
     whatever the members say (0 = members only)."""
@@ -162,6 +166,8 @@ class MapperConfig:
             raise MapperError(f"num_classes must be >= 2, got {self.num_classes}")
         if not 0.0 < self.free_alpha < 1.0:
             raise MapperError(f"free_alpha must be in (0, 1), got {self.free_alpha}")
+        if self.free_passes < 0:
+            raise MapperError(f"free_passes must be >= 0, got {self.free_passes}")
         if self.hit_occupied < 0:
             raise MapperError(f"hit_occupied must be >= 0, got {self.hit_occupied}")
         if not 10 <= self.hash_log2_table <= 24:

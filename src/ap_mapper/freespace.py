@@ -34,6 +34,38 @@ class VoxelState(NamedTuple):
     """Voxel edge, metres."""
 
 
+def planning_obstacles(
+    solid: Sequence[torch.Tensor | np.ndarray],
+    hits: torch.Tensor | np.ndarray,
+    passes: torch.Tensor | np.ndarray,
+    hit_occupied: int,
+    free_passes: int,
+) -> list[np.ndarray]:
+    """Per-member obstacle grids for :func:`classify_voxels`, with the observation evidence.
+
+    A member's solid voxel stays an obstacle unless at least ``free_passes`` observed rays
+    crossed it and ended beyond (0: never overridden); voxels where at least ``hit_occupied``
+    rays ended are obstacles whatever the members say (0: no such rule).
+
+    Args:
+        solid: per member (X, Y, Z) bool, opacity above the planning threshold.
+        hits: (X, Y, Z) int, observed rays that ended in each voxel.
+        passes: (X, Y, Z) int, observed rays that crossed each voxel and ended beyond it.
+        hit_occupied: see above.
+        free_passes: see above.
+
+    Returns:
+        One (X, Y, Z) bool grid per member, plus the hit grid when ``hit_occupied`` > 0.
+    """
+    hits = np.asarray(hits)
+    passes = np.asarray(passes)
+    seen_free = passes >= free_passes if free_passes > 0 else np.zeros(passes.shape, bool)
+    out = [np.asarray(g, dtype=bool) & ~seen_free for g in solid]
+    if hit_occupied > 0:
+        out.append(hits >= hit_occupied)
+    return out
+
+
 def classify_voxels(
     occupied: Sequence[torch.Tensor | np.ndarray],
     observed: torch.Tensor | np.ndarray,

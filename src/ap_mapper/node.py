@@ -29,6 +29,7 @@ from ap_mapper.freespace import (
     height_slice,
     occupied_centers,
     occupied_voxels,
+    planning_obstacles,
 )
 from ap_mapper.information import MODALITIES, pixel_entropies, render_information
 from ap_mapper.keyframes import Frame
@@ -290,10 +291,9 @@ class MapperNode(Node):
         tr, cfg = self.trainer, self.cfg
         with tr.lock:
             occupied = [g.solid(cfg.free_alpha).cpu().clone() for g in tr.ensemble.grids]
-            if cfg.hit_occupied > 0:
-                occupied.append(
-                    (tr.observed.hits >= cfg.hit_occupied).reshape(tr.observed.shape).cpu()
-                )
+            hits = tr.observed.hits.reshape(tr.observed.shape).cpu().clone()
+            passes = tr.observed.passes.reshape(tr.observed.shape).cpu().clone()
+        occupied = planning_obstacles(occupied, hits, passes, cfg.hit_occupied, cfg.free_passes)
         vox = classify_voxels(occupied, tr.observed_mask(), tr.observed.bounds_min.tolist(),
                               cfg.voxel_size)
         stamp = self.get_clock().now().to_msg()

@@ -152,6 +152,7 @@ class ObservedGrid(VoxelIndexer):
         super().__init__(bounds_min, bounds_max, voxel_size)
         self.register_buffer("observed", torch.zeros(self.n_cells, dtype=torch.bool))
         self.register_buffer("hits", torch.zeros(self.n_cells, dtype=torch.int32))
+        self.register_buffer("passes", torch.zeros(self.n_cells, dtype=torch.int32))
 
     @torch.no_grad()
     def integrate(
@@ -174,6 +175,14 @@ class ObservedGrid(VoxelIndexer):
         pts = origins[:, None, :] + directions[:, None, :] * t[..., None]
         idx, inside = self.flat_index(pts)
         self.observed[idx[inside]] = True
+        # Passes: each ray counts once in every voxel it crossed before the one it ended in.
+        first = torch.ones_like(inside)
+        first[:, 1:] = idx[:, 1:] != idx[:, :-1]
+        end_idx, _ = self.flat_index(origins + directions * ranges[:, None])
+        before = inside & first & (idx != end_idx[:, None])
+        self.passes.index_add_(
+            0, idx[before], torch.ones_like(idx[before], dtype=torch.int32)
+        )
         end, end_inside = self.flat_index(origins + directions * ranges[:, None])
         sel = hit & end_inside
         self.hits.index_add_(0, end[sel], torch.ones_like(end[sel], dtype=torch.int32))
