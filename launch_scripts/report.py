@@ -425,9 +425,11 @@ def _plot_map(record: RunRecord, path: Path) -> None:
         c = np.array([o.centroid for o in missed])
         ax.scatter(c[:, 0], c[:, 1], s=40, marker="x", color="tab:red",
                    label=f"missed ({len(missed)})")
-    for o in record.objects:
-        ax.annotate(o.name, o.centroid[:2], fontsize=6, xytext=(3, 3),
-                    textcoords="offset points")
+    # Only the missed objects are named: with some sixty objects, naming all of them hides
+    # the map (found ones are in metrics.json with their errors).
+    for o in missed:
+        ax.annotate(o.name.split("/")[-1], o.centroid[:2], fontsize=6, xytext=(3, 3),
+                    textcoords="offset points", color="tab:red")
     if record.detections:
         c = np.array([d.centroid for d in record.detections])
         ax.scatter(c[:, 0], c[:, 1], s=8, color="tab:orange", label="detections")
