@@ -57,7 +57,8 @@ def test_stop_one_child_keeps_the_others_and_is_not_reported_dead(tmp_path) -> N
     sup.start("b", ["python", "-c", "import time; time.sleep(30)"])
     try:
         time.sleep(0.3)
-        assert sup.stop("a", timeout_s=5) == -signal.SIGINT or not _alive(sup.pid("a"))
+        # SIGINT ends a sleeping Python child (KeyboardInterrupt re-raised as the signal).
+        assert sup.stop("a", timeout_s=5) in (-signal.SIGINT, 1)
         assert not _alive(sup.pid("a")) and _alive(sup.pid("b"))
         assert sup.poll() is None
     finally:
