@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 import torch
 
-from ap_mapper.config import MapperConfig
+from ap_mapper.config import MapperConfig, cpu_has_amx_bf16, resolve_precision
 from ap_mapper.errors import MapperError
+from ap_mapper.field import SemanticField
 from ap_mapper.freespace import FREE, OCCUPIED, UNKNOWN, classify_voxels, height_slice
 from ap_mapper.hashgrid import HashGrid
 from ap_mapper.information import view_information
@@ -326,3 +327,34 @@ def test_planning_obstacles_free_well_seen_space_and_keep_hit_surfaces():
     assert combined.tolist() == [True, False, True, False]
     only_members = planning_obstacles(solid, hits, passes, hit_occupied=0, free_passes=0)
     assert np.logical_or.reduce(only_members).tolist() == [True, True, True, False]
+
+
+# ------------------------------------------------------------------ precision
+def test_precision_setting_resolves_and_is_validated():
+    assert resolve_precision("fp32", "cpu") is False
+    assert resolve_precision("bf16", "cpu") is True
+    assert resolve_precision("auto", "cpu") is cpu_has_amx_bf16()
+    with pytest.raises(MapperError, match="precision"):
+        MapperConfig(precision="fp16")
+
+
+def test_bf16_field_matches_fp32_and_padding_changes_nothing():
+    cfg = MapperConfig(bounds_min=(0, 0, 0), bounds_max=(2, 2, 2), num_classes=5,
+                       hash_log2_table=12, density_hidden=32, head_hidden=16)
+    torch.manual_seed(0)
+    field = SemanticField(cfg)
+    torch.nn.init.normal_(field.encoding.table, std=0.5)
+    x = torch.rand(3001, 3) * 2  # not a multiple of the padding bucket
+    d = torch.nn.functional.normalize(torch.randn(3001, 3), dim=-1)
+    ref = field(x, d)
+    field.mixed = True
+    low = field(x, d)
+    assert low.density.shape == (3001,) and low.logits.shape == (3001, 5)
+    assert low.density.dtype == torch.float32
+    assert torch.allclose(low.density, ref.density, rtol=0.05, atol=1e-3)
+    assert torch.allclose(low.rgb, ref.rgb, atol=0.02)
+    assert torch.allclose(low.logits, ref.logits, atol=0.05)
+    # rows are independent: evaluating a prefix gives the same rows as the padded batch
+    part = field(x[:100], d[:100])
+    assert torch.allclose(part.density, low.density[:100], rtol=1e-3, atol=1e-5)
+    assert not torch.equal(ref.density, low.density)  # bf16 really ran

@@ -16,7 +16,6 @@ mapper:
   render_width: 32
   render_height: 24
   max_views: 400
-  view_batch: 40
   max_keyframes: 400
   train_rays: 512
   flight_height: 1.5

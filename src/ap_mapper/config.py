@@ -34,8 +34,9 @@ class MapperConfig:
     """Horizontal field of view used until the first camera_info arrives, degrees."""
     max_views: int = 400
     """Maximum number of poses in one render request; larger requests are dropped."""
-    view_batch: int = 20
-    """Views rendered together in one chunk (bounds memory)."""
+    view_batch: int = 5
+    """Views rendered together in one chunk (bounds memory; on the CPU small chunks that stay
+    in cache render 400 views at 32x24 ~1.5x faster than chunks of 20)."""
     max_keyframes: int = 500
     """Keyframe store capacity; when full a random older frame is replaced."""
     recent_frames: int = 4
@@ -66,9 +67,10 @@ class MapperConfig:
     """Width multiplier of each ensemble member (the paper: one large, one half width)."""
     train_rays: int = 1024
     """Rays per training step and member."""
-    train_samples: int = 24
-    """Fixed number of samples per ray in training."""
-    render_samples: int = 16
+    train_samples: int = 16
+    """Fixed number of samples per ray in training (16 trains as well as 24 once the
+    occupancy grid skips free space, at 1.3x the steps/s)."""
+    render_samples: int = 12
     """Fixed number of samples per ray when rendering."""
     min_step: float = 0.04
     """Smallest spacing of samples along a ray, metres (in occupied space)."""
@@ -91,8 +93,11 @@ class MapperConfig:
     """Weight of the L1 depth loss (metres; typical 0.1-1) on pixels with finite depth."""
     loss_semantic: float = 0.1
     """Weight of the class cross-entropy (nats; typical 0.3-3.5)."""
-    occ_ema: float = 0.95
-    """EMA decay of the occupancy grid's density estimate per update."""
+    occ_ema: float = 0.8
+    """Decay of the occupancy grid's running-max density estimate per update. nerfacc's 0.95
+    suits 20k-step offline training; online, 0.95 keeps the fog of the first steps for
+    hundreds of steps, so no free space is skipped (measured: 99 % of voxels occupied after
+    300 steps vs 53 % with 0.8, and better depth)."""
     occ_threshold: float = 0.01
     """A voxel is occupied when density * min_step exceeds this (nerfacc's threshold)."""
     occ_update_every: int = 16
@@ -129,6 +134,10 @@ class MapperConfig:
     """Seconds between periodic checkpoints (0 = only on request)."""
     resume: bool = False
     """Load checkpoint_path at start when it exists."""
+    precision: str = "auto"
+    """Arithmetic of the MLPs: 'fp32', 'bf16' (autocast; hash tables, rendering and the
+    optimiser stay fp32) or 'auto' (bf16 on CUDA GPUs that support it and on CPUs with AMX
+    bf16 matrix units, where it is ~2x faster; fp32 elsewhere, where bf16 is slower)."""
     num_threads: int = 2
     """torch intra-op threads."""
     device: str = "auto"
@@ -203,10 +212,37 @@ class MapperConfig:
             self.device == "cpu" or self.device.startswith("cuda")
         ):
             raise MapperError(f"device must be 'auto', 'cpu' or 'cuda[:n]', got {self.device!r}")
+        if self.precision not in ("auto", "fp32", "bf16"):
+            raise MapperError(
+                f"precision must be 'auto', 'fp32' or 'bf16', got {self.precision!r}"
+            )
         if self.resume and not self.checkpoint_path:
             raise MapperError("resume=True needs a checkpoint_path")
         if not self.frame_id:
             raise MapperError("frame_id must not be empty")
+
+
+def cpu_has_amx_bf16() -> bool:
+    """Whether this CPU has AMX bf16 tiles (Linux /proc/cpuinfo; False when unknown)."""
+    try:
+        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as f:
+            for line in f:
+                if line.startswith("flags"):
+                    return "amx_bf16" in line.split()
+    except OSError:
+        pass
+    return False
+
+
+def resolve_precision(precision: str, device: str) -> bool:
+    """Whether the MLPs run under bf16 autocast for this precision setting and device."""
+    import torch
+
+    if precision != "auto":
+        return precision == "bf16"
+    if device.startswith("cuda"):
+        return bool(torch.cuda.is_bf16_supported())
+    return cpu_has_amx_bf16()
 
 
 def resolve_device(name: str) -> str:

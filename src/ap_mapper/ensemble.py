@@ -9,11 +9,19 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from ap_mapper.config import MapperConfig, resolve_device
+from ap_mapper.config import MapperConfig, resolve_device, resolve_precision
 from ap_mapper.errors import MapperError
 from ap_mapper.field import SemanticField
 from ap_mapper.occupancy import OccupancyGrid
-from ap_mapper.rendering import Rays, RenderOutput, camera_rays, render_rays, sample_rays
+from ap_mapper.rendering import (
+    RayMarch,
+    Rays,
+    RenderOutput,
+    camera_rays,
+    march_rays,
+    render_rays,
+    sample_rays,
+)
 
 LockFactory = Callable[[], contextlib.AbstractContextManager]
 
@@ -26,6 +34,10 @@ class Ensemble(nn.Module):
         self.cfg = cfg
         self.device_name = resolve_device(cfg.device if device is None else device)
         self.members = nn.ModuleList(SemanticField(cfg, w) for w in cfg.member_widths)
+        self.mixed_precision = resolve_precision(cfg.precision, self.device_name)
+        """Whether the members' MLPs run under bf16 autocast."""
+        for member in self.members:
+            member.mixed = self.mixed_precision
         self.grids = nn.ModuleList(
             OccupancyGrid(
                 cfg.bounds_min, cfg.bounds_max, cfg.voxel_size, ref_step=cfg.min_step,
@@ -50,23 +62,29 @@ class Ensemble(nn.Module):
         jitter: bool = False,
         generator: torch.Generator | None = None,
         t_max: torch.Tensor | None = None,
+        march: RayMarch | None = None,
     ) -> RenderOutput:
         """Render rays with member k (samples placed with its own grid).
 
         With t_max (training: observed depth + margin) the grid's transmittance is never used;
-        otherwise only when cfg.grid_transmittance.
+        otherwise only when cfg.grid_transmittance. `march` (from :meth:`march`) shares the
+        grid-independent part of sampling between members.
         """
         cfg = self.cfg
         samples = sample_rays(
             rays, self.grids[k], n_samples=n_samples or cfg.render_samples,
             min_step=cfg.min_step, near=cfg.near, far=cfg.far, generator=generator,
             jitter=jitter, t_max=t_max,
-            grid_transmittance=t_max is None and cfg.grid_transmittance,
+            grid_transmittance=t_max is None and cfg.grid_transmittance, march=march,
         )
         return render_rays(
             self.members[k], rays, samples, transmittance_eps=cfg.transmittance_eps,
             compact=compact,
         )
+
+    def march(self, rays: Rays, t_max: torch.Tensor | None = None) -> RayMarch:
+        """The members' common ray march (all grids have one shape)."""
+        return march_rays(rays, self.grids[0], near=self.cfg.near, far=self.cfg.far, t_max=t_max)
 
     @torch.no_grad()
     def render_views(
@@ -106,9 +124,10 @@ class Ensemble(nn.Module):
         chunks: list[list[RenderOutput]] = [[] for _ in range(self.n_members)]
         for b0 in range(0, T.shape[0], vb):
             rays = camera_rays(width, height, K, T[b0:b0 + vb], device=self.device_name)
+            march = self.march(rays)
             for k in range(self.n_members):
                 with lock():
-                    out = self.render_member(k, rays, compact=True)
+                    out = self.render_member(k, rays, compact=True, march=march)
                 chunks[k].append(RenderOutput(*(f.cpu() for f in out)))
         b = T.shape[0]
         fields = []

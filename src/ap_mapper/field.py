@@ -67,6 +67,22 @@ def trunc_exp(x: Tensor) -> Tensor:
     return _TruncExp.apply(x)
 
 
+_ROW_BUCKET = 2048
+
+
+def _pad_rows(x: Tensor, enabled: bool) -> Tensor:
+    """Pad (N, F) with zero rows to a multiple of _ROW_BUCKET when enabled.
+
+    The CPU's bf16 matrix kernels (oneDNN) are compiled per shape; a varying number of
+    samples would recompile them at almost every call, which costs more than it saves.
+    """
+    n = x.shape[0]
+    m = -(-n // _ROW_BUCKET) * _ROW_BUCKET
+    if not enabled or m == n or x.device.type != "cpu":
+        return x
+    return torch.cat([x, x.new_zeros(m - n, *x.shape[1:])])
+
+
 class SemanticField(nn.Module):
     """One ensemble member: density MLP of two hidden layers, colour and class heads.
 
@@ -76,6 +92,8 @@ class SemanticField(nn.Module):
     def __init__(self, cfg: MapperConfig, width: float = 1.0) -> None:
         super().__init__()
         self.width = float(width)
+        self.mixed = False
+        """Run the MLPs under bf16 autocast (set by the Ensemble from cfg.precision)."""
         self.num_classes = cfg.num_classes
         self.encoding = HashGrid(
             cfg.bounds_min, cfg.bounds_max, n_levels=cfg.hash_levels,
@@ -107,7 +125,11 @@ class SemanticField(nn.Module):
         Returns:
             density (N,) 1/m and geometry features (N, G).
         """
-        h = self.density_mlp(self.encoding(x))
+        enc = self.encoding(x)
+        n = enc.shape[0]
+        with torch.autocast(x.device.type, dtype=torch.bfloat16, enabled=self.mixed):
+            h = self.density_mlp(_pad_rows(enc, self.mixed))
+        h = h[:n].float()
         # Truncated exponential with a negative bias: a fresh field is thin (~0.37 / m).
         sigma = trunc_exp(h[:, 0] - 1.0)
         return sigma, h[:, 1:]
@@ -122,8 +144,13 @@ class SemanticField(nn.Module):
         Returns:
             rgb (N, 3) in [0, 1] and logits (N, C).
         """
-        rgb = torch.sigmoid(self.color_head(torch.cat([geo, sh_encode(d)], dim=-1)))
-        return rgb, self.class_head(geo)
+        n = geo.shape[0]
+        geo_p = _pad_rows(geo, self.mixed)
+        d_p = _pad_rows(sh_encode(d), self.mixed)
+        with torch.autocast(geo.device.type, dtype=torch.bfloat16, enabled=self.mixed):
+            c = self.color_head(torch.cat([geo_p, d_p], dim=-1))
+            logits = self.class_head(geo_p)
+        return torch.sigmoid(c[:n].float()), logits[:n].float()
 
     def forward(self, x: Tensor, d: Tensor) -> FieldOutput:
         """All field values at points x seen along unit directions d, both (N, 3)."""

@@ -13,10 +13,6 @@ from ap_mapper.errors import MapperError
 
 _PRIMES = (1, 2654435761, 805459861)
 
-# Offsets of the 8 corners of a cell, (8, 3) in {0, 1}.
-_CORNERS = torch.tensor(
-    [[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], dtype=torch.long
-)
 
 
 class _WeightedGather(torch.autograd.Function):
@@ -44,12 +40,17 @@ class _WeightedGather(torch.autograd.Function):
         table, idx, w = ctx.saved_tensors
         grad_table = grad_w = None
         if ctx.needs_input_grad[0]:
-            rows = (grad_out[:, None, :] * w[..., None]).reshape(-1, table.shape[1])
+            f = table.shape[1]
+            rows = (grad_out[:, None, :] * w[..., None]).reshape(-1)  # (N * 8 * F,)
+            # A 1-D scatter over the flattened table is ~1.5x faster on the CPU than
+            # index_add_ along dim 0 of the 2-D table.
+            flat = (idx.reshape(-1, 1) * f + torch.arange(f, device=idx.device)).reshape(-1)
             target = table.grad if ctx.in_place else None
-            if target is not None and target.shape == table.shape:
-                target.index_add_(0, idx.reshape(-1), rows)
+            if target is not None and target.shape == table.shape and target.is_contiguous():
+                target.view(-1).index_add_(0, flat, rows)
             else:
-                grad_table = torch.zeros_like(table).index_add_(0, idx.reshape(-1), rows)
+                grad_table = torch.zeros_like(table)
+                grad_table.view(-1).index_add_(0, flat, rows)
         if ctx.needs_input_grad[2]:
             grad_w = (table[idx] * grad_out[:, None, :]).sum(-1)
         return grad_table, None, grad_w, None
@@ -94,7 +95,6 @@ class HashGrid(nn.Module):
             dense.append(math.prod(int(c) + 1 for c in cells) <= self.table_size)
         self.register_buffer("bounds_min", lo)
         self.register_buffer("extent", hi - lo)
-        self.register_buffer("_corner_bits", _CORNERS.clone(), persistent=False)
         self._res = [tuple(int(c) for c in r) for r in res]  # cells per axis and level
         self._dense = dense
         self.accumulate_in_place = False
@@ -118,7 +118,7 @@ class HashGrid(nn.Module):
             (N, n_levels * n_features) features.
         """
         unit = ((x - self.bounds_min) / self.extent).clamp(0.0, 1.0)  # (N, 3)
-        cx, cy, cz = (self._corner_bits[:, a] for a in range(3))  # (8,) each
+        n = x.shape[0]
         outs = []
         for level in range(self.n_levels):
             rx, ry, rz = self._res[level]
@@ -127,22 +127,21 @@ class HashGrid(nn.Module):
             base = torch.minimum(pos.floor(), res - 1)
             frac = pos - base  # (N, 3) in [0, 1]
             base = base.long()
-            bx, by, bz = base.unbind(-1)
+            # Per axis the two lattice coordinates (N, 2); the 8 corners come from
+            # broadcasting them, x outermost and z innermost.
+            two = torch.stack([base, base + 1], dim=-1)  # (N, 3, 2)
             if self._dense[level]:
-                flat = bx + by * (rx + 1) + bz * ((rx + 1) * (ry + 1))
-                offsets = cx + cy * (rx + 1) + cz * ((rx + 1) * (ry + 1))
-                idx = flat[:, None] + offsets[None, :]
+                strides = (1, rx + 1, (rx + 1) * (ry + 1))
+                ax = [two[:, a] * strides[a] for a in range(3)]
+                idx = ax[0][:, :, None, None] + ax[1][:, None, :, None] + ax[2][:, None, None, :]
             else:
-                hx = torch.stack([bx * _PRIMES[0], (bx + 1) * _PRIMES[0]], dim=-1)
-                hy = torch.stack([by * _PRIMES[1], (by + 1) * _PRIMES[1]], dim=-1)
-                hz = torch.stack([bz * _PRIMES[2], (bz + 1) * _PRIMES[2]], dim=-1)
-                idx = (hx[:, cx] ^ hy[:, cy] ^ hz[:, cz]) % self.table_size
-            fx, fy, fz = frac.unbind(-1)
-            wx = torch.stack([1 - fx, fx], dim=-1)
-            wy = torch.stack([1 - fy, fy], dim=-1)
-            wz = torch.stack([1 - fz, fz], dim=-1)
-            w = wx[:, cx] * wy[:, cy] * wz[:, cz]  # (N, 8)
+                ax = [two[:, a] * _PRIMES[a] for a in range(3)]
+                idx = ax[0][:, :, None, None] ^ ax[1][:, None, :, None] ^ ax[2][:, None, None, :]
+                idx = idx & (self.table_size - 1)
+            wts = torch.stack([1.0 - frac, frac], dim=-1)  # (N, 3, 2)
+            w = wts[:, 0, :, None, None] * wts[:, 1, None, :, None] * wts[:, 2, None, None, :]
             outs.append(_WeightedGather.apply(
-                self.table, idx + level * self.table_size, w, self.accumulate_in_place
+                self.table, idx.reshape(n, 8) + level * self.table_size, w.reshape(n, 8),
+                self.accumulate_in_place,
             ))
         return outs[0] if len(outs) == 1 else torch.cat(outs, dim=-1)

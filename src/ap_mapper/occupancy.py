@@ -41,11 +41,17 @@ class VoxelIndexer(nn.Module):
         Returns:
             index (...,) int64 (clamped into the grid) and inside (...,) bool.
         """
-        ijk = torch.floor((x - self.bounds_min) / self.voxel_size).long()
-        shape = torch.tensor(self.shape, device=x.device)
-        inside = ((ijk >= 0) & (ijk < shape)).all(dim=-1)
-        ijk = torch.minimum(ijk.clamp(min=0), shape - 1)
-        return (ijk[..., 0] * shape[1] + ijk[..., 1]) * shape[2] + ijk[..., 2], inside
+        # Float arithmetic up to the clamp, one conversion at the end: several times faster
+        # on the CPU than int64 arithmetic on every coordinate.
+        if self.n_cells >= 2**24:  # float32 holds the flat index exactly only below 2**24
+            x = x.double()
+        g = torch.floor((x - self.bounds_min.to(x.dtype)) * (1.0 / self.voxel_size))
+        hi = torch.tensor(self.shape, device=x.device, dtype=g.dtype)
+        inside = ((g >= 0) & (g < hi)).all(dim=-1)
+        g = torch.minimum(g.clamp(min=0), hi - 1)
+        _, sy, sz = self.shape
+        flat = (g[..., 0] * sy + g[..., 1]) * sz + g[..., 2]
+        return flat.long(), inside
 
     def centers(self) -> Tensor:
         """(n_cells, 3) voxel centres in flat-index order, metres."""

@@ -13,7 +13,7 @@ import torch
 from torch import Tensor
 
 from ap_mapper.errors import MapperError
-from ap_mapper.occupancy import OccupancyGrid
+from ap_mapper.occupancy import OccupancyGrid, VoxelIndexer
 
 _COARSE_EPS = 1e-4
 
@@ -153,6 +153,64 @@ def ray_aabb(rays: Rays, lo: Tensor, hi: Tensor, near: float, far: float) -> tup
     return t0, t1
 
 
+class RayMarch(NamedTuple):
+    """The grid-independent part of sampling: rays cut into half-voxel segments.
+
+    Every member's grid has the same shape, so one march serves all members of an ensemble.
+    """
+
+    t0: Tensor
+    """(R,) entry distance into the box, metres."""
+    seg_lo: Tensor
+    """(R, M) start distance of each segment, metres."""
+    seg_len: Tensor
+    """(R, M) length of each segment inside [t0, t1], metres (0 past the exit)."""
+    idx: Tensor
+    """(R, M + 1) flat voxel index of the segment end points."""
+    inside: Tensor
+    """(R, M + 1) whether each end point lies in the grid."""
+
+
+def march_rays(
+    rays: Rays,
+    grid: VoxelIndexer,
+    *,
+    near: float,
+    far: float,
+    t_max: Tensor | None = None,
+) -> RayMarch:
+    """Cut rays into half-voxel segments between the box entry and exit (or t_max).
+
+    The number of segments M is that of the longest ray, rounded up to a multiple of 8 so
+    the shapes of consecutive calls rarely change.
+
+    Args:
+        rays: R rays.
+        grid: any grid with the shape of the members' grids.
+        near: near distance, metres.
+        far: far limit, metres.
+        t_max: (R,) optional per-ray limit on the distance, metres.
+
+    Returns:
+        The RayMarch.
+    """
+    dev = rays.origins.device
+    t0, t1 = ray_aabb(rays, grid.bounds_min, grid.bounds_max, near, far)
+    if t_max is not None:
+        t1 = torch.minimum(t1, t_max)
+    cs = grid.voxel_size * 0.5
+    span = float((t1 - t0).max()) if t0.numel() else 0.0
+    m = max(8, -(-(int(math.ceil(max(span, 0.0) / cs)) + 1) // 8) * 8)
+    edges = t0[:, None] + torch.arange(m + 1, device=dev, dtype=t0.dtype)[None] * cs  # (R, M+1)
+    seg_lo = edges[:, :-1]
+    seg_len = (torch.minimum(edges[:, 1:], t1[:, None]) - seg_lo).clamp(min=0.0)  # (R, M)
+    # A segment spans at most two voxels: those of its end points (clipped to the ray's exit).
+    ends = torch.minimum(edges, t1[:, None])
+    pts = rays.origins[:, None, :] + rays.directions[:, None, :] * ends[..., None]
+    idx, inside = grid.flat_index(pts)  # (R, M+1)
+    return RayMarch(t0, seg_lo, seg_len, idx, inside)
+
+
 def sample_rays(
     rays: Rays,
     grid: OccupancyGrid,
@@ -165,6 +223,7 @@ def sample_rays(
     jitter: bool = False,
     t_max: Tensor | None = None,
     grid_transmittance: bool = True,
+    march: RayMarch | None = None,
 ) -> Samples:
     """Place a fixed number of samples per ray in the occupied part of the ray.
 
@@ -187,30 +246,23 @@ def sample_rays(
         jitter: stratified random offsets (training) instead of interval midpoints.
         t_max: (R,) optional per-ray limit on the distance, metres.
         grid_transmittance: stop at the grid's opaque point (rendering).
+        march: a precomputed :func:`march_rays` of these rays (then near, far and t_max are
+            not used again); lets the members of an ensemble share it.
 
     Returns:
         Samples with shapes (R, S).
     """
     dev = rays.origins.device
     r = rays.origins.shape[0]
-    t0, t1 = ray_aabb(rays, grid.bounds_min, grid.bounds_max, near, far)
-    if t_max is not None:
-        t1 = torch.minimum(t1, t_max)
-    cs = grid.voxel_size * 0.5
-    diag = float((grid.bounds_max - grid.bounds_min).norm())
-    m = int(math.ceil(min(diag, far - near) / cs)) + 1
-    edges = t0[:, None] + torch.arange(m + 1, device=dev, dtype=t0.dtype)[None] * cs  # (R, M+1)
-    seg_lo = edges[:, :-1]
-    seg_len = (torch.minimum(edges[:, 1:], t1[:, None]) - seg_lo).clamp(min=0.0)  # (R, M)
-    # A segment spans at most two voxels: those of its end points (clipped to the ray's exit).
-    ends = torch.minimum(edges, t1[:, None])
-    pts = rays.origins[:, None, :] + rays.directions[:, None, :] * ends[..., None]
-    idx, inside = grid.flat_index(pts)  # (R, M+1)
+    if march is None:
+        march = march_rays(rays, grid, near=near, far=far, t_max=t_max)
+    t0, seg_lo, seg_len, idx, inside = march
+    m = seg_lo.shape[1]
     occ_e = grid.binary[idx] & inside
-    dens_e = torch.where(occ_e, grid.density[idx], torch.zeros_like(ends))
     occ = (occ_e[:, :-1] | occ_e[:, 1:]) & (seg_len > 0)
-    tau = torch.maximum(dens_e[:, :-1], dens_e[:, 1:]) * seg_len
     if grid_transmittance:
+        dens_e = torch.where(occ_e, grid.density[idx], torch.zeros_like(seg_lo[:, :1]))
+        tau = torch.maximum(dens_e[:, :-1], dens_e[:, 1:]) * seg_len
         tau_before = torch.cumsum(tau, dim=1) - tau
         active = occ & (tau_before < -math.log(_COARSE_EPS))
     else:
@@ -288,7 +340,7 @@ def render_rays(
     *,
     transmittance_eps: float = 1e-3,
     compact: bool = False,
-    group: int = 8,
+    group: int = 4,
 ) -> RenderOutput:
     """Volume-render rays through a field.
 
@@ -313,22 +365,17 @@ def render_rays(
     depth_samples = samples.t * rays.z_scale[:, None]
     c = field.num_classes
     if not compact:
-        # Training: density on every valid sample (gradients flow through the scatter), heads
-        # only where the weight is non-zero (early termination and padding give exact zeros).
-        ri, si = torch.nonzero(samples.valid, as_tuple=True)
-        sig, geo = field.density(pts[ri, si])
-        sigma = torch.zeros(r, s, device=dev, dtype=sig.dtype).index_put((ri, si), sig)
-        w, _ = weights_from_density(sigma, samples.delta, transmittance_eps)
-        keep = (w[ri, si] > 0).detach()
-        rk, sk = ri[keep], si[keep]
-        rgb_k, logits_k = field.heads(geo[keep], dirs[rk, sk])
-        rgb = torch.zeros(r, s, 3, device=dev, dtype=rgb_k.dtype).index_put((rk, sk), rgb_k)
-        probs = torch.full((r, s, c), 1.0 / c, device=dev, dtype=rgb_k.dtype).index_put(
-            (rk, sk), torch.softmax(logits_k, dim=-1)
-        )
-        return composite(w, rgb, probs, depth_samples)
+        # Training: every sample, padding included, in one dense (R * S) batch: the shapes
+        # never change (no re-planned kernels, no gather/scatter of sample subsets), and
+        # padding has delta = 0, hence zero weight and zero gradient.
+        sig, geo = field.density(pts.reshape(-1, 3))
+        w, _ = weights_from_density(sig.reshape(r, s), samples.delta, transmittance_eps)
+        rgb, logits = field.heads(geo, dirs.reshape(-1, 3))
+        probs = torch.softmax(logits, dim=-1).reshape(r, s, c)
+        return composite(w, rgb.reshape(r, s, 3), probs, depth_samples)
+    # Inference: density group by group on the valid samples of rays still transparent.
     sigma = torch.zeros(r, s, device=dev)
-    geo_all: Tensor | None = None
+    evaluated: list[tuple[Tensor, Tensor, Tensor]] = []
     tau_acc = torch.zeros(r, device=dev)
     limit = -math.log(transmittance_eps)
     for g0 in range(0, s, group):
@@ -339,18 +386,30 @@ def render_rays(
             break
         si = si + g0
         sig, geo = field.density(pts[ri, si])
-        if geo_all is None:
-            geo_all = torch.zeros(r, s, geo.shape[-1], device=dev)
         sigma[ri, si] = sig
-        geo_all[ri, si] = geo
+        evaluated.append((ri, si, geo))
         tau_acc = tau_acc + (sigma[:, sl] * samples.delta[:, sl]).sum(dim=1)
     w, _ = weights_from_density(sigma, samples.delta, transmittance_eps)
-    rgb = torch.zeros(r, s, 3, device=dev)
-    probs = torch.full((r, s, c), 1.0 / c, device=dev)
-    ri, si = torch.nonzero(w > 1e-5, as_tuple=True)
-    if ri.numel() > 0 and geo_all is not None:
-        rgb_k, logits_k = field.heads(geo_all[ri, si], dirs[ri, si])
-        rgb[ri, si] = rgb_k
-        probs[ri, si] = torch.softmax(logits_k, dim=-1)
     w = torch.where(w > 1e-5, w, torch.zeros_like(w))
-    return composite(w, rgb, probs, depth_samples)
+    opacity = w.sum(dim=1)
+    depth = (w * depth_samples).sum(dim=1)
+    depth_var = (w * (depth_samples - depth[:, None]) ** 2).sum(dim=1)
+    color = torch.zeros(r, 3, device=dev)
+    rgb_var = torch.zeros(r, 3, device=dev)
+    acc = torch.zeros(r, c, device=dev)
+    if evaluated:
+        # Heads only where the weight counts; accumulate per ray without (R, S, C) tensors.
+        ri = torch.cat([e[0] for e in evaluated])
+        si = torch.cat([e[1] for e in evaluated])
+        geo = torch.cat([e[2] for e in evaluated])
+        wk = w[ri, si]
+        keep = wk > 0
+        ri, si, wk = ri[keep], si[keep], wk[keep]
+        if ri.numel() > 0:
+            rgb_k, logits_k = field.heads(geo[keep], rays.directions[ri])
+            color.index_add_(0, ri, wk[:, None] * rgb_k)
+            rgb_var.index_add_(0, ri, wk[:, None] * (rgb_k - color[ri]) ** 2)
+            acc.index_add_(0, ri, wk[:, None] * torch.softmax(logits_k, dim=-1))
+    eps = 1e-6
+    semantic = (acc + eps / c) / (opacity[:, None] + eps)
+    return RenderOutput(color, depth, semantic, rgb_var, depth_var, opacity.clamp(0.0, 1.0))
