@@ -22,7 +22,7 @@ test: $(STAMP)
 	$(PY) -m pytest $(PYTEST_ARGS)
 
 demo: $(STAMP)
-	$(PY) -m launch_scripts.explore --profile default --out runs/demo
+	$(PY) -m launch_scripts.explore --profile default --out runs/demo-$$(date +%Y%m%d-%H%M%S)
 
 bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done

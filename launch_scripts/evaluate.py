@@ -205,9 +205,10 @@ def iteration_rows(events: Sequence[Any], end: RunEnd | None = None) -> tuple[It
 
     Args:
         events: IterationEvent-like objects in arrival order. Planner figures read:
-            ``best_pi``, ``pi_rgb``, ``pi_depth``, ``pi_semantic``, ``pi_occupancy``,
-            ``objects_found``, ``train_wait_s``, ``render_s``, ``plan_s``, ``flight_s`` (the
-            previous trajectory's flight; the sim's ``flight_s`` when the planner has none).
+            ``best_pi``, ``reference_pi``, ``pi_rgb``, ``pi_depth``, ``pi_semantic``,
+            ``pi_occupancy``, ``objects_found``, ``train_wait_s``, ``render_s``, ``plan_s``,
+            ``flight_s`` (the previous trajectory's flight; the sim's ``flight_s`` when the
+            planner has none).
         end: the state at the end of the exploration.
 
     Returns:
@@ -246,6 +247,7 @@ def iteration_rows(events: Sequence[Any], end: RunEnd | None = None) -> tuple[It
                 pi_depth=_number(p, "pi_depth"),
                 pi_semantic=_number(p, "pi_semantic"),
                 pi_occupancy=_number(p, "pi_occupancy"),
+                reference_pi=_number(p, "reference_pi"),
                 train_steps=after.train_steps,
                 elapsed_s=max(0.0, _float(getattr(ev, "elapsed_s", 0.0), 0.0)),
                 train_s=max(0.0, _number(p, "train_wait_s", 0.0)),

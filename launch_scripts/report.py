@@ -67,6 +67,9 @@ class IterationRow:
     """Chosen candidate's class predictive information, nats."""
     pi_occupancy: float = math.nan
     """Chosen candidate's occupancy (termination) predictive information, nats."""
+    reference_pi: float = math.nan
+    """Weighted information of already-flown reference views, nats: the termination rule
+    tests ``best_pi - reference_pi`` (nan: none scored, the rule tests ``best_pi``)."""
     train_steps: int = 0
     """Mapper training steps so far."""
     elapsed_s: float = 0.0
@@ -383,8 +386,9 @@ def _plot_information(record: RunRecord, path: Path) -> None:
     fig = Figure(figsize=(6, 4), layout="constrained")
     ax = fig.add_subplot()
     its = [r.iteration for r in record.iterations]
-    for key, label in (("best_pi", "weighted total"), ("pi_rgb", "colour"),
-                       ("pi_depth", "depth"), ("pi_semantic", "class"),
+    for key, label in (("best_pi", "weighted total"),
+                       ("reference_pi", "total of flown views (reference)"),
+                       ("pi_rgb", "colour"), ("pi_depth", "depth"), ("pi_semantic", "class"),
                        ("pi_occupancy", "occupancy")):
         vals = np.array([getattr(r, key) for r in record.iterations], dtype=float)
         if np.isfinite(vals).any():

@@ -106,8 +106,9 @@ class ExplorationSession:
 
         print(
             f"iter {event.iteration:3d} | dist {event.distance_m:6.1f} m | objects "
-            f"{found:2d}/{self.n_objects} | PI {f('best_pi')} (rgb {f('pi_rgb')} "
-            f"depth {f('pi_depth')} sem {f('pi_semantic')} occ {f('pi_occupancy')}) | steps "
+            f"{found:2d}/{self.n_objects} | PI {f('best_pi')} ref {f('reference_pi')} "
+            f"(rgb {f('pi_rgb')} depth {f('pi_depth')} sem {f('pi_semantic')} "
+            f"occ {f('pi_occupancy')}) | steps "
             f"{event.train_steps:6d} | {event.elapsed_s:6.1f} s",
             flush=True,
         )

@@ -85,7 +85,8 @@ def _placed_detections(scene):
 def _events():
     first = SimpleNamespace(
         iteration=1, elapsed_s=10.0, distance_m=2.0, train_steps=100,
-        planner={"best_pi": "0.5", "pi_rgb": "0.1", "pi_depth": "0.2", "pi_semantic": "0.05",
+        planner={"best_pi": "0.5", "reference_pi": "0.3", "pi_rgb": "0.1", "pi_depth": "0.2",
+                 "pi_semantic": "0.05",
                  "pi_occupancy": "0.02", "objects_found": "2", "train_wait_s": "1.5",
                  "render_s": "0.7", "plan_s": "0.2", "flight_s": "9.9", "terminated": "false"},
         mapper={"steps_per_s": "12.5"}, sim={},  # flight_s 9.9: the spin, before iteration 1
@@ -180,6 +181,7 @@ def test_report_with_checkpoint(scene, checkpoint, tmp_path):
     # start (the initial spin), with what iteration 1 saw before its flight
     assert [r.iteration for r in rows] == [0, 1, 2]
     assert math.isnan(rows[0].best_pi) and [r.best_pi for r in rows[1:]] == [0.5, 0.05]
+    assert rows[1].reference_pi == 0.3 and math.isnan(rows[2].reference_pi)
     assert [r.distance_m for r in rows] == [2.0, 4.5, 6.0]
     assert [r.objects_found for r in rows] == [2, 3, 4]
     assert [r.train_steps for r in rows] == [100, 210, 400]

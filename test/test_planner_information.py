@@ -1,3 +1,4 @@
+import dataclasses
 import math
 
 import numpy as np
@@ -168,3 +169,75 @@ def test_no_free_reachable_goal_spins_in_place():
     assert st.yaw[-1] == pytest.approx(2 * math.pi)
     # Start outside the map: also a spin, not an exception.
     assert planner.propose(grid, np.array([50.0, 0.0, 1.5]), 0.0).spin_only
+
+
+class FloorEnsemble(FakeEnsemble):
+    """FakeEnsemble plus a disagreement ``floor`` on every view (members' model mismatch)."""
+
+    def __init__(self, spread, floor):
+        super().__init__(spread)
+        self.floor = floor
+
+    def __call__(self, T):
+        ent = super().__call__(T)
+        return ViewEntropies(ent.marginal + self.floor, ent.conditional)
+
+
+def test_reference_views_come_from_flown_trajectories():
+    planner = PIPlanner(PlannerConfig(n_candidates=3, n_views=4, reference_views=6, seed=0))
+    first = planner.propose(_room(), np.array([0.0, 0.0, 1.5]), 0.0)
+    assert first.reference.shape == (0, 4, 4)  # nothing flown yet
+    rec = planner.plan(_room(), np.array([0.0, 0.0, 1.5]), 0.0, FloorEnsemble(0.0, 0.1))
+    assert math.isnan(rec.reference_pi)
+    proposal = planner.propose(_room(), rec.chosen_candidate.goal, 0.0)
+    assert proposal.reference.shape == (4, 4, 4)  # all 4 flown views (fewer than 6)
+    flown = rec.chosen_candidate.views
+    for T in proposal.reference:
+        assert np.min(np.abs(flown - T).reshape(len(flown), -1).max(axis=1)) < 1e-12
+    with pytest.raises(PlannerError, match="reference_views"):
+        InformationConfig(reference_views=-1)
+
+
+def test_termination_tests_excess_over_flown_views():
+    # A floor of disagreement everywhere: the raw best never falls below the threshold...
+    cfg = PlannerConfig(n_candidates=3, n_views=4, threshold=0.15, seed=0)
+    raw = PIPlanner(dataclasses.replace(cfg, reference_views=0))
+    calibrated = PIPlanner(dataclasses.replace(cfg, reference_views=4))
+    floor = FloorEnsemble(spread=0.0, floor=0.2)  # 0.2 nats per modality: total 1.4
+    start = np.array([0.0, 0.0, 1.5])
+    for _ in range(6):
+        r_raw = raw.plan(_room(), start, 0.0, floor)
+        r_cal = calibrated.plan(_room(), start, 0.0, floor)
+    assert r_raw.best_pi == pytest.approx(1.4) and not r_raw.terminated
+    # ...but the excess over already-flown views is zero: five iterations after the first
+    # (which has no reference) the calibrated rule fires.
+    assert r_cal.reference_pi == pytest.approx(1.4) and r_cal.terminated
+    assert [h.terminated for h in calibrated.history] == [False] * 5 + [True]
+    # A region the members disagree on until it is flown through keeps the excess high.
+    explore = PIPlanner(dataclasses.replace(cfg, reference_views=4, n_candidates=8))
+    fake = LearningEnsemble(spread=2.0, floor=0.2, planner=explore)
+    for _ in range(6):
+        rec = explore.plan(_room(), np.array([-1.5, 0.0, 1.5]), 0.0, fake)
+        if math.isfinite(rec.reference_pi):
+            assert rec.reference_pi == pytest.approx(1.4)
+            assert rec.best_pi - rec.reference_pi > 0.15
+    assert not rec.terminated and rec.low_count == 0
+
+
+class LearningEnsemble(FloorEnsemble):
+    """FloorEnsemble whose extra disagreement is gone on views the planner has flown."""
+
+    def __init__(self, spread, floor, planner):
+        super().__init__(spread, floor)
+        self.planner = planner
+
+    def __call__(self, T):
+        ent = super().__call__(T)
+        if not self.planner.flown_views:
+            return ent
+        flown = np.concatenate(self.planner.flown_views)
+        seen = np.array([np.abs(flown - t).reshape(len(flown), -1).max(axis=1).min() < 1e-9
+                         for t in T])
+        floor_only = FloorEnsemble(0.0, self.floor)(T)
+        marg = np.where(seen[:, None], floor_only.marginal, ent.marginal)
+        return ViewEntropies(marg, ent.conditional)

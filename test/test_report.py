@@ -36,8 +36,8 @@ def make_record(with_views=True):
     rows = tuple(
         IterationRow(iteration=i, distance_m=2.5 * i, objects_found=min(i, 3),
                      best_pi=1.0 / (i + 1), pi_rgb=0.1 * i, pi_depth=0.2, pi_semantic=0.3,
-                     pi_occupancy=0.05, train_steps=100 * (i + 1), elapsed_s=10.0 * i,
-                     train_s=1.0, render_s=2.0, plan_s=0.5, flight_s=3.0)
+                     pi_occupancy=0.05, reference_pi=0.4 / i, train_steps=100 * (i + 1),
+                     elapsed_s=10.0 * i, train_s=1.0, render_s=2.0, plan_s=0.5, flight_s=3.0)
         for i in range(1, 6)
     )
     objects = (

@@ -348,3 +348,13 @@ def test_show_scene_cli_writes_png_and_objects(tmp_path):
     assert len(table["objects"]) == len(generate_apartment(0).objects)
     assert main(["--scene", str(tmp_path / "nope"), "--out", str(out)]) == 2
     assert export_objects(generate_apartment(0), tmp_path / "o.json").exists()
+
+
+@pytest.mark.parametrize("size", [6.0, 7.0])
+def test_small_apartments_generate(size):
+    # Rooms of a 6-7 m apartment are too small for some furniture along some walls; the
+    # generator must skip those walls (it used to draw from an empty interval and raise).
+    for seed in range(3):
+        scene = generate_apartment(seed, ApartmentConfig(width=size, depth=size))
+        lo, hi = scene.bounds
+        assert hi[0] - lo[0] <= size + 0.5 and len(scene.objects) > 5

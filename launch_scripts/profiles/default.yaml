@@ -35,8 +35,13 @@ planner:
   w_depth: 1.0
   w_semantic: 3.0
   w_occupancy: 2.0
-  threshold: 0.15
+  # Termination tests the best candidate's information in excess of 24 already-flown views
+  # (the members' disagreement on observed views is a floor no flight reduces); 0.25 nats
+  # was calibrated on the demo apartment: excess ~0.4 while objects were still being found,
+  # ~0.15 after (docs/design-notes.md).
+  threshold: 0.25
   patience: 5
+  reference_views: 24
   wait_train_steps: 60
   initial_train_steps: 250
   min_goal_distance: 1.0

@@ -36,6 +36,7 @@ planner:
   w_occupancy: 2.0
   threshold: 0.15
   patience: 5
+  reference_views: 0
   wait_train_steps: 2000
   initial_train_steps: 4000
   render_timeout_s: 120.0

@@ -214,8 +214,17 @@ class InformationConfig:
     """Termination threshold on the best candidate's score, nats."""
     patience: int = 5
     """Consecutive iterations below ``threshold`` that end the exploration."""
+    reference_views: int = 0
+    """Already-flown views scored with every iteration's candidates (0: none). With some,
+    the termination rule tests the best candidate's *excess* information over theirs: the
+    ensemble's disagreement on views it has already observed (model mismatch between the
+    members) is a floor that no flight can reduce, and the rule should not wait for it."""
 
     def __post_init__(self) -> None:
+        if int(self.reference_views) != self.reference_views or self.reference_views < 0:
+            raise PlannerError(
+                f"InformationConfig.reference_views must be >= 0, got {self.reference_views!r}"
+            )
         _non_negative(
             "InformationConfig",
             w_rgb=self.w_rgb,
@@ -318,6 +327,9 @@ class PlannerConfig:
     """Termination threshold on the best candidate's score, nats (pi)."""
     patience: int = 5
     """Consecutive low iterations that terminate (pi)."""
+    reference_views: int = 8
+    """Already-flown camera poses scored with each iteration's candidates; termination tests
+    the best candidate's information in excess of theirs (0: the raw best, as the paper)."""
     flight_height: float = 1.5
     """Flight height, m."""
     min_goal_distance: float = 0.0
@@ -413,6 +425,7 @@ class PlannerConfig:
             aggregate=self.aggregate,
             threshold=self.threshold,
             patience=self.patience,
+            reference_views=self.reference_views,
         )
 
     def sampling(self) -> SamplingConfig:

@@ -31,6 +31,7 @@ __all__ = [
     "gaussian_entropy",
     "predictive_information",
     "score_candidates",
+    "score_views",
 ]
 
 MODALITIES = ("rgb", "depth", "semantic", "occupancy")
@@ -120,6 +121,15 @@ def score_candidates(
     agg = per_view.mean(axis=1) if config.aggregate == "mean" else per_view.sum(axis=1)
     total = agg @ np.asarray(config.weights, dtype=np.float64)
     return CandidateScores(per_view, agg, total, int(np.argmax(total)))
+
+
+def score_views(entropies: ViewEntropies, config: InformationConfig | None = None) -> float:
+    """One set of views scored like a candidate: weighted, aggregated information, nats.
+
+    Raises:
+        PlannerError: no views, or bad entropies.
+    """
+    return float(score_candidates(entropies, 1, config).total[0])
 
 
 @dataclass

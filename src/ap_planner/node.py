@@ -5,7 +5,8 @@ A timer drives a small state machine; callbacks only translate messages and reco
 ``waiting`` (for the last trajectory's terminal status, the odometry, the occupancy slice
 and, if ``wait_train_steps`` > 0, a mapper diagnostics message received after that status
 with ``steps_since_last_frame >= wait_train_steps``) -> ``rendering`` (pi only: one
-``/mapper/render/views`` request per candidate, header.stamp = request id, matched against
+``/mapper/render/views`` request per candidate, then one for the already-flown reference
+views; header.stamp = request id, matched against
 ``/mapper/render/info``; a reply not within ``render_timeout_s`` is re-sent
 ``render_retries`` times, then the iteration falls back) -> publish -> ``waiting`` ...
 -> ``terminated`` (diagnostics say so; no more trajectories).
@@ -229,37 +230,53 @@ class PlannerNode(Node):
         except PlannerError as err:
             self._error(f"could not integrate depth image: {err}")
 
+    def _pending_views(self) -> np.ndarray:
+        """Views of the next render request: candidate by candidate, then the reference."""
+        k = len(self.scored)
+        if k < len(self.proposal.candidates):
+            return self.proposal.candidates[k].views
+        return self.proposal.reference
+
+    def _requests_needed(self) -> int:
+        return len(self.proposal.candidates) + (1 if len(self.proposal.reference) else 0)
+
     def _on_render_info(self, msg: PointCloud2) -> None:
         if self.state != "rendering" or stamp_to_ns(msg.header.stamp) != self.request_id:
             return
-        cand = self.proposal.candidates[len(self.scored)]
+        views = self._pending_views()
         try:
             ent = ViewEntropies.from_structured(cloud_to_array(msg).reshape(-1))
-            if len(ent.marginal) != len(cand.views):
+            if len(ent.marginal) != len(views):
                 raise PlannerError(
-                    f"render reply has {len(ent.marginal)} points, expected {len(cand.views)}"
+                    f"render reply has {len(ent.marginal)} points, expected {len(views)}"
                 )
         except (MsgError, PlannerError) as err:
             self._error(f"bad render reply {self.request_id}: {err}")
             return
         self.scored.append(ent)
-        if len(self.scored) == len(self.proposal.candidates):
-            t_choose = time.monotonic()
-            try:
-                rec = self.pi.choose(
-                    self.proposal,
-                    ViewEntropies(
-                        np.concatenate([e.marginal for e in self.scored]),
-                        np.concatenate([e.conditional for e in self.scored]),
-                    ),
-                )
-            except PlannerError as err:
-                self._error(f"scoring failed: {err}")
-                rec = self.pi.fallback(self.proposal, [], f"scoring failed ({err})")
-            self._plan_compute_s += time.monotonic() - t_choose
-            self._finish(rec)
+        if len(self.scored) == self._requests_needed():
+            self._choose_scored()
         else:
             self._request(new=True)
+
+    def _choose_scored(self) -> None:
+        """Choose from the candidates' replies (and the reference reply when it came)."""
+        n = len(self.proposal.candidates)
+        t_choose = time.monotonic()
+        try:
+            rec = self.pi.choose(
+                self.proposal,
+                ViewEntropies(
+                    np.concatenate([e.marginal for e in self.scored[:n]]),
+                    np.concatenate([e.conditional for e in self.scored[:n]]),
+                ),
+                self.scored[n] if len(self.scored) > n else None,
+            )
+        except PlannerError as err:
+            self._error(f"scoring failed: {err}")
+            rec = self.pi.fallback(self.proposal, [], f"scoring failed ({err})")
+        self._plan_compute_s += time.monotonic() - t_choose
+        self._finish(rec)
 
     # ------------------------------------------------------------------ state machine
 
@@ -275,6 +292,11 @@ class PlannerNode(Node):
                         f"{self.config.render_retries}"
                     )
                     self._request(new=False)
+                elif len(self.scored) >= len(self.proposal.candidates):
+                    self.get_logger().warning(
+                        "no reply for the reference views; termination tests the raw best"
+                    )
+                    self._choose_scored()
                 else:
                     self.fallbacks += 1
                     rec = self.pi.fallback(
@@ -328,10 +350,10 @@ class PlannerNode(Node):
             self._error(f"planning failed: {err}")
 
     def _request(self, *, new: bool) -> None:
-        cand = self.proposal.candidates[len(self.scored)]
+        views = self._pending_views()
         self.attempts = 1 if new else self.attempts + 1
         self.request_id = self._unique_ns()
-        self.pub_views.publish(matrices_to_pose_array(cand.views, self.request_id, "map"))
+        self.pub_views.publish(matrices_to_pose_array(views, self.request_id, "map"))
         self.request_deadline_ns = self._now_ns() + int(self.config.render_timeout_s * 1e9)
 
     def _finish(self, rec: IterationRecord) -> None:
@@ -413,6 +435,7 @@ class PlannerNode(Node):
         figures = {
             "iteration": self.iteration,
             "best_pi": float(rec.best_pi) if rec is not None else math.nan,
+            "reference_pi": float(rec.reference_pi) if rec is not None else math.nan,
             "pi_rgb": scores.get("rgb", math.nan),
             "pi_depth": scores.get("depth", math.nan),
             "pi_semantic": scores.get("semantic", math.nan),

@@ -31,7 +31,13 @@ from .config import (
 from .errors import PlannerError
 from .grid import GridLike, PlanningGrid, ShortestPaths, build_planning_grid, plan_path
 from .grid import shortest_paths as dijkstra_paths
-from .information import MODALITIES, Termination, ViewEntropies, score_candidates
+from .information import (
+    MODALITIES,
+    Termination,
+    ViewEntropies,
+    score_candidates,
+    score_views,
+)
 from .minsnap import Trajectory, solve_min_snap
 from .timing import segment_times
 from .yaw import ballerina_yaw
@@ -210,6 +216,8 @@ class CandidateSet:
     """No free reachable goal: the only candidate spins in place."""
     warning: str = ""
     """Why candidates are missing (empty if none is)."""
+    reference: npt.NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 4, 4)))
+    """(R, 4, 4) already-flown views to score alongside (calibrates termination)."""
 
     def all_views(self) -> npt.NDArray[np.float64]:
         """(N * M, 4, 4) every view, candidate-major."""
@@ -246,6 +254,9 @@ class IterationRecord:
     """The choice is a fallback (render replies missing)."""
     warning: str = ""
     """Human-readable warning, empty when all went to plan."""
+    reference_pi: float = float("nan")
+    """Score of the already-flown reference views (nan when none were scored); the
+    termination rule tests ``best_pi - reference_pi`` when it is finite."""
 
     @property
     def chosen_candidate(self) -> Candidate:
@@ -381,6 +392,17 @@ class PIPlanner:
         self.termination = Termination(self.information.threshold, self.information.patience)
         self.iteration = 0
         self.history: list[IterationRecord] = []
+        self.flown_views: list[npt.NDArray[np.float64]] = []
+        """Views of the trajectories chosen so far (each (M, 4, 4)): observed by now."""
+
+    def reference_views(self) -> npt.NDArray[np.float64]:
+        """(R, 4, 4) up to ``reference_views`` views drawn from the flown trajectories."""
+        n = self.information.reference_views
+        if n == 0 or not self.flown_views:
+            return np.zeros((0, 4, 4))
+        flown = np.concatenate(self.flown_views, axis=0)
+        pick = self.rng.choice(len(flown), size=min(n, len(flown)), replace=False)
+        return flown[np.sort(pick)]
 
     def propose(self, grid_map: GridLike, start: npt.ArrayLike, yaw0: float) -> CandidateSet:
         """Sample goals and build a candidate trajectory with views for each.
@@ -425,18 +447,30 @@ class PIPlanner:
         if not candidates:
             return self._spin_set(start, yaw0, f"every candidate failed: {errors[0]}")
         warning = f"{len(errors)} candidate(s) failed: {errors[0]}" if errors else ""
-        return CandidateSet(tuple(candidates), start, float(yaw0), False, warning)
+        return CandidateSet(
+            tuple(candidates), start, float(yaw0), False, warning, self.reference_views()
+        )
 
-    def choose(self, proposal: CandidateSet, entropies: ViewEntropies) -> IterationRecord:
+    def choose(
+        self,
+        proposal: CandidateSet,
+        entropies: ViewEntropies,
+        reference: ViewEntropies | None = None,
+    ) -> IterationRecord:
         """Score every candidate from its views' entropies, pick the best, update termination.
 
         Args:
             proposal: from :meth:`propose`.
             entropies: (N * M, 4) entropies of ``proposal.all_views()``, in order.
+            reference: entropies of ``proposal.reference`` (None or empty: not scored). With
+                them the termination rule tests the best score minus theirs.
         """
         scores = score_candidates(entropies, len(proposal.candidates), self.information)
         best = float(scores.total[scores.best])
-        terminated = self.termination.update(best)
+        ref = math.nan
+        if reference is not None and len(reference.marginal) > 0:
+            ref = score_views(reference, self.information)
+        terminated = self.termination.update(best - ref if math.isfinite(ref) else best)
         return self._record(
             proposal,
             scores.per_modality,
@@ -446,6 +480,7 @@ class PIPlanner:
             proposal.warning,
             fallback=False,
             terminated=terminated,
+            reference_pi=ref,
         )
 
     def fallback(
@@ -494,7 +529,8 @@ class PIPlanner:
         proposal = self.propose(grid_map, start, yaw0)
         if proposal.spin_only:
             return self.spin_record(proposal)
-        return self.choose(proposal, source(proposal.all_views()))
+        reference = source(proposal.reference) if len(proposal.reference) else None
+        return self.choose(proposal, source(proposal.all_views()), reference)
 
     def spin_record(self, proposal: CandidateSet) -> IterationRecord:
         """Record of a spin-in-place iteration (no scoring; termination unchanged)."""
@@ -511,9 +547,12 @@ class PIPlanner:
         )
 
     def _record(
-        self, proposal, per_mod, totals, chosen, best, warning, *, fallback, terminated
+        self, proposal, per_mod, totals, chosen, best, warning, *, fallback, terminated,
+        reference_pi=math.nan,
     ) -> IterationRecord:
         self.iteration += 1
+        if not proposal.spin_only:
+            self.flown_views.append(proposal.candidates[chosen].views)
         rec = IterationRecord(
             iteration=self.iteration,
             planner="pi",
@@ -527,6 +566,7 @@ class PIPlanner:
             spin_only=proposal.spin_only,
             fallback=fallback,
             warning=warning,
+            reference_pi=float(reference_pi),
         )
         self.history.append(rec)
         return rec

@@ -214,6 +214,11 @@ class _Placer:
         along, dep = size
         for _ in range(tries):
             w = walls[int(rng.integers(len(walls)))]
+            room = self.hi - self.lo
+            if (w in ("s", "n") and (room[0] < along or room[1] < dep + offset)) or (
+                w in ("w", "e") and (room[1] < along or room[0] < dep + offset)
+            ):
+                continue  # the footprint does not fit along this wall of a small room
             if w in ("s", "n"):
                 sx, sy = along, dep
                 x = rng.uniform(self.lo[0], self.hi[0] - sx)
