@@ -12,6 +12,9 @@ from torch import Tensor, nn
 from ap_mapper.errors import MapperError
 
 _PRIMES = (1, 2654435761, 805459861)
+# The same primes as int32 (two's complement): int32 products wrap like Instant-NGP's uint32
+# hash, and the low bits that index the table equal those of exact int64 products.
+_PRIMES_I32 = tuple(p - 2**32 if p >= 2**31 else p for p in _PRIMES)
 
 
 
@@ -44,7 +47,7 @@ class _WeightedGather(torch.autograd.Function):
             rows = (grad_out[:, None, :] * w[..., None]).reshape(-1)  # (N * 8 * F,)
             # A 1-D scatter over the flattened table is ~1.5x faster on the CPU than
             # index_add_ along dim 0 of the 2-D table.
-            flat = (idx.reshape(-1, 1) * f + torch.arange(f, device=idx.device)).reshape(-1)
+            flat = (idx.reshape(-1, 1).long() * f + torch.arange(f, device=idx.device)).reshape(-1)
             target = table.grad if ctx.in_place else None
             if target is not None and target.shape == table.shape and target.is_contiguous():
                 target.view(-1).index_add_(0, flat, rows)
@@ -126,7 +129,7 @@ class HashGrid(nn.Module):
             pos = unit * res
             base = torch.minimum(pos.floor(), res - 1)
             frac = pos - base  # (N, 3) in [0, 1]
-            base = base.long()
+            base = base.int()  # int32 index math: half the memory traffic of int64
             # Per axis the two lattice coordinates (N, 2); the 8 corners come from
             # broadcasting them, x outermost and z innermost.
             two = torch.stack([base, base + 1], dim=-1)  # (N, 3, 2)
@@ -135,7 +138,7 @@ class HashGrid(nn.Module):
                 ax = [two[:, a] * strides[a] for a in range(3)]
                 idx = ax[0][:, :, None, None] + ax[1][:, None, :, None] + ax[2][:, None, None, :]
             else:
-                ax = [two[:, a] * _PRIMES[a] for a in range(3)]
+                ax = [two[:, a] * _PRIMES_I32[a] for a in range(3)]
                 idx = ax[0][:, :, None, None] ^ ax[1][:, None, :, None] ^ ax[2][:, None, None, :]
                 idx = idx & (self.table_size - 1)
             wts = torch.stack([1.0 - frac, frac], dim=-1)  # (N, 3, 2)

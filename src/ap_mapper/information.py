@@ -85,20 +85,20 @@ def pixel_entropies(
     Returns:
         PixelEntropies with the leading shape (...) (members reduced).
     """
-    rgb_var = renders.rgb_var.double() + min_rgb_var  # (M, ..., 3)
-    rgb_mean = renders.rgb.double()
+    rgb_var = renders.rgb_var.float() + min_rgb_var  # (M, ..., 3)
+    rgb_mean = renders.rgb.float()
     mix_rgb_var = rgb_var.mean(0) + rgb_mean.var(0, unbiased=False)
     rgb_m = _gaussian_entropy(mix_rgb_var).sum(-1)
     rgb_c = _gaussian_entropy(rgb_var).sum(-1).mean(0)
-    d_var = renders.depth_var.double() + min_depth_var
-    d_mean = renders.depth.double()
+    d_var = renders.depth_var.float() + min_depth_var
+    d_mean = renders.depth.float()
     mix_d_var = d_var.mean(0) + d_mean.var(0, unbiased=False)
     depth_m = _gaussian_entropy(mix_d_var)
     depth_c = _gaussian_entropy(d_var).mean(0)
-    p = renders.semantic.double()
+    p = renders.semantic.float()
     sem_m = _categorical_entropy(p.mean(0))
     sem_c = _categorical_entropy(p).mean(0)
-    o = renders.opacity.double()
+    o = renders.opacity.float()
     occ_m = _bernoulli_entropy(o.mean(0))
     occ_c = _bernoulli_entropy(o).mean(0)
     return PixelEntropies(rgb_m, rgb_c, depth_m, depth_c, sem_m, sem_c, occ_m, occ_c)
