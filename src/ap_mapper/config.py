@@ -67,9 +67,10 @@ class MapperConfig:
     """Width multiplier of each ensemble member (the paper: one large, one half width)."""
     train_rays: int = 1024
     """Rays per training step and member."""
-    train_samples: int = 16
-    """Fixed number of samples per ray in training (16 trains as well as 24 once the
-    occupancy grid skips free space, at 1.3x the steps/s)."""
+    train_samples: int = 12
+    """Fixed number of samples per ray in training. Once the occupancy grid skips free space
+    12 train as well as 24 (bench_mapper, 600 steps: 24.4 dB either way, depth MSE 0.039 vs
+    0.028-0.035 m^2 for 24 and 16) at twice the steps/s of 24."""
     render_samples: int = 12
     """Fixed number of samples per ray when rendering."""
     min_step: float = 0.04
