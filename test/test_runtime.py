@@ -115,17 +115,25 @@ def test_run_nodes_stops_cleanly_on_sigint(ros_env, tmp_path) -> None:
             from ap_msgs_py.runtime import run_nodes
             def make(ctx):
                 n = rclpy.create_node("sig_test", context=ctx)
+                # busy timers: callbacks are in flight on the executor's threads at the stop
+                n.create_timer(0.001, lambda: None)
+                n.create_timer(0.002, lambda: sum(range(2000)))
                 print("up", flush=True)
                 return n
-            sys.exit(run_nodes([make], sys.argv))
+            sys.exit(run_nodes([make], sys.argv, num_threads=4))
             """
         )
     )
-    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
     try:
         assert proc.stdout.readline().strip() == "up"
+        time.sleep(0.5)
         proc.send_signal(2)
         assert proc.wait(timeout=15) == 0
+        # no callback left to run into destroyed handles ("exception was never retrieved")
+        err = proc.stderr.read()
+        assert "never retrieved" not in err and "Destroyable" not in err, err
     finally:
         if proc.poll() is None:
             proc.kill()

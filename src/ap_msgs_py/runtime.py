@@ -213,6 +213,24 @@ def parameters_from_dict(values: Mapping[str, Any]) -> list[Parameter]:
     return [Parameter(k, value=_ros_default(v)) for k, v in values.items()]
 
 
+def _drain(executor: MultiThreadedExecutor, timeout_s: float) -> None:
+    """Wait (bounded) for the callbacks the executor has handed to its threads.
+
+    Jazzy's ``MultiThreadedExecutor.shutdown`` does not wait for them, so destroying the
+    nodes right after the spin let the last callbacks run into destroyed handles and print
+    "The following exception was never retrieved: cannot use Destroyable" at every exit.
+    rclpy keeps those tasks in ``_futures`` (there is no public accessor); without it this
+    is a no-op. A callback that did fail is reported on stderr.
+    """
+    deadline = time.monotonic() + timeout_s
+    for task in list(getattr(executor, "_futures", ())):
+        while not task.done() and time.monotonic() < deadline:
+            time.sleep(0.005)
+        err = task.exception() if task.done() else None  # retrieving marks it fetched
+        if err is not None:
+            print(f"warning: a callback failed while shutting down: {err!r}", file=sys.stderr)
+
+
 def run_nodes(
     factories: Sequence[Callable[[Context], Node]],
     argv: Iterable[str] | None = None,
@@ -259,6 +277,7 @@ def run_nodes(
         print(f"error: {err}", file=sys.stderr)
         code = 1
     finally:
+        _drain(executor, timeout_s=5.0)
         for node in nodes:
             executor.remove_node(node)
         executor.shutdown(timeout_sec=1.0)
