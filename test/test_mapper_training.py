@@ -19,6 +19,7 @@ torch.set_num_threads(2)
 ROOM = BoxRoom()
 W, H = 32, 24
 K = intrinsics(W, H, 90.0)
+STEPS = 400
 
 
 def tiny_config(**kw) -> MapperConfig:
@@ -44,7 +45,10 @@ def trained():
     seen_gt = [ROOM.render(W, H, K, seen[0])]
     before = evaluate(trainer, held[None], [gt], K)
     seen_before = evaluate(trainer, seen, seen_gt, K)
-    trainer.train(250)
+    # 400 steps: at 250 this seed's held-back PSNR gain was 0.3-0.4 dB, on the assertion's
+    # edge (float rounding of a refactor, or fp32 instead of bf16, flipped it); other seeds
+    # gain 3-5 dB. At 400 it gains 2.2 dB.
+    trainer.train(STEPS)
     after = evaluate(trainer, held[None], [gt], K)
     trainer.seen_scores = (seen_before, evaluate(trainer, seen, seen_gt, K))
     return trainer, held, gt, before, after
@@ -52,7 +56,7 @@ def trained():
 
 def test_training_raises_psnr_on_held_back_view(trained):
     trainer, _, _, before, after = trained
-    assert trainer.steps == 250
+    assert trainer.steps == STEPS
     assert after.psnr > before.psnr + 0.3, (before.psnr, after.psnr)
     assert after.depth_mse < 0.7 * before.depth_mse, (before.depth_mse, after.depth_mse)
     seen_before, seen_after = trainer.seen_scores  # classes are learned on a training view

@@ -82,9 +82,9 @@ class Ensemble(nn.Module):
             compact=compact,
         )
 
-    def march(self, rays: Rays, t_max: torch.Tensor | None = None) -> RayMarch:
-        """The members' common ray march (all grids have one shape)."""
-        return march_rays(rays, self.grids[0], near=self.cfg.near, far=self.cfg.far, t_max=t_max)
+    def march(self, rays: Rays) -> RayMarch:
+        """The members' common ray march for rendering (all grids have one shape)."""
+        return march_rays(rays, self.grids[0], near=self.cfg.near, far=self.cfg.far)
 
     @torch.no_grad()
     def render_views(

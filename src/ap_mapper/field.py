@@ -76,11 +76,11 @@ def _pad_rows(x: Tensor, enabled: bool) -> Tensor:
     The CPU's bf16 matrix kernels (oneDNN) are compiled per shape; a varying number of
     samples would recompile them at almost every call, which costs more than it saves.
     """
-    n = x.shape[0]
-    m = -(-n // _ROW_BUCKET) * _ROW_BUCKET
-    if not enabled or m == n or x.device.type != "cpu":
+    if not enabled or x.device.type != "cpu":
         return x
-    return torch.cat([x, x.new_zeros(m - n, *x.shape[1:])])
+    n = x.shape[0]
+    pad = -n % _ROW_BUCKET
+    return torch.cat([x, x.new_zeros(pad, *x.shape[1:])]) if pad else x
 
 
 class SemanticField(nn.Module):

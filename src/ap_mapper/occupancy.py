@@ -184,12 +184,11 @@ class ObservedGrid(VoxelIndexer):
         # Passes: each ray counts once in every voxel it crossed before the one it ended in.
         first = torch.ones_like(inside)
         first[:, 1:] = idx[:, 1:] != idx[:, :-1]
-        end_idx, _ = self.flat_index(origins + directions * ranges[:, None])
-        before = inside & first & (idx != end_idx[:, None])
+        end, end_inside = self.flat_index(origins + directions * ranges[:, None])
+        before = inside & first & (idx != end[:, None])
         self.passes.index_add_(
             0, idx[before], torch.ones_like(idx[before], dtype=torch.int32)
         )
-        end, end_inside = self.flat_index(origins + directions * ranges[:, None])
         sel = hit & end_inside
         self.hits.index_add_(0, end[sel], torch.ones_like(end[sel], dtype=torch.int32))
 

@@ -307,6 +307,23 @@ def weights_from_density(
     return w, trans
 
 
+def _finish(
+    weights: Tensor, depth_samples: Tensor, color: Tensor, rgb_var: Tensor, acc: Tensor
+) -> RenderOutput:
+    """RenderOutput from the weights, sample depths and the accumulated colour and classes.
+
+    Shared by the dense and the compact renderer: depth and its along-ray variance, opacity,
+    and the class probabilities normalized by the opacity (uniform where nothing is hit).
+    """
+    opacity = weights.sum(dim=1)
+    depth = (weights * depth_samples).sum(dim=1)
+    depth_var = (weights * (depth_samples - depth[:, None]) ** 2).sum(dim=1)
+    c = acc.shape[-1]
+    eps = 1e-6
+    semantic = (acc + eps / c) / (opacity[:, None] + eps)
+    return RenderOutput(color, depth, semantic, rgb_var, depth_var, opacity.clamp(0.0, 1.0))
+
+
 def composite(
     weights: Tensor, rgb: Tensor, probs: Tensor, depth_samples: Tensor
 ) -> RenderOutput:
@@ -321,16 +338,10 @@ def composite(
     Returns:
         The RenderOutput.
     """
-    opacity = weights.sum(dim=1)
     color = (weights[..., None] * rgb).sum(dim=1)
-    depth = (weights * depth_samples).sum(dim=1)
     rgb_var = (weights[..., None] * (rgb - color[:, None]) ** 2).sum(dim=1)
-    depth_var = (weights * (depth_samples - depth[:, None]) ** 2).sum(dim=1)
     acc = (weights[..., None] * probs).sum(dim=1)
-    c = probs.shape[-1]
-    eps = 1e-6
-    semantic = (acc + eps / c) / (opacity[:, None] + eps)
-    return RenderOutput(color, depth, semantic, rgb_var, depth_var, opacity.clamp(0.0, 1.0))
+    return _finish(weights, depth_samples, color, rgb_var, acc)
 
 
 def render_rays(
@@ -391,9 +402,6 @@ def render_rays(
         tau_acc = tau_acc + (sigma[:, sl] * samples.delta[:, sl]).sum(dim=1)
     w, _ = weights_from_density(sigma, samples.delta, transmittance_eps)
     w = torch.where(w > 1e-5, w, torch.zeros_like(w))
-    opacity = w.sum(dim=1)
-    depth = (w * depth_samples).sum(dim=1)
-    depth_var = (w * (depth_samples - depth[:, None]) ** 2).sum(dim=1)
     color = torch.zeros(r, 3, device=dev)
     rgb_var = torch.zeros(r, 3, device=dev)
     acc = torch.zeros(r, c, device=dev)
@@ -410,6 +418,4 @@ def render_rays(
             color.index_add_(0, ri, wk[:, None] * rgb_k)
             rgb_var.index_add_(0, ri, wk[:, None] * (rgb_k - color[ri]) ** 2)
             acc.index_add_(0, ri, wk[:, None] * torch.softmax(logits_k, dim=-1))
-    eps = 1e-6
-    semantic = (acc + eps / c) / (opacity[:, None] + eps)
-    return RenderOutput(color, depth, semantic, rgb_var, depth_var, opacity.clamp(0.0, 1.0))
+    return _finish(w, depth_samples, color, rgb_var, acc)
