@@ -106,10 +106,17 @@ class RunResult:
     """Final class cross-entropy, nats (nan: not evaluated)."""
     coverage_1sigma: float
     """Final depth 1-sigma coverage (nan: not evaluated)."""
-    terminated: bool
-    """Whether the planner's termination rule ended the run."""
+    stop_reason: str
+    """Why the run ended (``launch_scripts.session.STOP_REASONS``)."""
+    collisions: int
+    """Trajectories the simulator stopped at a surface."""
     wall_time_s: float
     """Wall time of the run, seconds."""
+
+    @property
+    def terminated(self) -> bool:
+        """Whether the planner's termination rule ended the run."""
+        return self.stop_reason == "rule"
 
     def found_at(self, distance_m: float) -> int:
         """Objects found by the last iteration at or under ``distance_m`` metres."""
@@ -149,7 +156,8 @@ def load_run(run_dir: str | Path) -> RunResult:
             depth_mse_m2=_nan(rec.get("depth_mse_m2")),
             class_ce=_nan(rec.get("class_ce")),
             coverage_1sigma=_nan(rec.get("coverage_1sigma")),
-            terminated=bool(m.get("terminated", False)),
+            stop_reason=str(m.get("stop_reason") or ("rule" if m.get("terminated") else "")),
+            collisions=int(m.get("collisions", 0) or 0),
             wall_time_s=float(m.get("wall_time_s", 0.0) or 0.0),
         )
     except FileNotFoundError as err:
@@ -194,10 +202,17 @@ class RunRow:
     """Final depth 1-sigma coverage."""
     iterations: int
     """Planning iterations."""
-    terminated: bool
-    """Termination rule fired (False: a budget ended the run)."""
+    stop_reason: str
+    """Why the run ended (rule, distance_budget, wall_budget, max_iterations, stuck, ...)."""
+    collisions: int
+    """Trajectories the simulator stopped at a surface."""
     wall_time_s: float
     """Wall time, seconds."""
+
+    @property
+    def terminated(self) -> bool:
+        """Termination rule fired (False: a budget or a failure ended the run)."""
+        return self.stop_reason == "rule"
 
 
 class Stat(NamedTuple):
@@ -308,7 +323,7 @@ def compare_runs(runs: Sequence[RunResult]) -> Comparison:
             found_matched=r.found_at(matched[r.scene]), found_final=r.objects_found,
             psnr_db=r.psnr_db, depth_mse_m2=r.depth_mse_m2, class_ce=r.class_ce,
             coverage_1sigma=r.coverage_1sigma, iterations=len(r.iterations),
-            terminated=r.terminated, wall_time_s=r.wall_time_s,
+            stop_reason=r.stop_reason, collisions=r.collisions, wall_time_s=r.wall_time_s,
         )
         for r in ordered
     )
@@ -377,8 +392,8 @@ def format_table(comparison: Comparison) -> str:
 def _run_table(comparison: Comparison) -> str:
     lines = [
         "| scene | planner | seed | distance (m) | found @ matched | found (final) | objects | "
-        "PSNR (dB) | depth MSE (m²) | class CE | iterations | terminated |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "PSNR (dB) | depth MSE (m²) | class CE | iterations | stop reason | collisions |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
 
     def f(x: float, digits: int) -> str:
@@ -389,7 +404,7 @@ def _run_table(comparison: Comparison) -> str:
             f"| {r.scene} | {r.planner} | {r.seed} | {r.distance_m:.1f} | {r.found_matched} | "
             f"{r.found_final} | {r.objects_total} | {f(r.psnr_db, 2)} | "
             f"{f(r.depth_mse_m2, 4)} | {f(r.class_ce, 3)} | {r.iterations} | "
-            f"{'yes' if r.terminated else 'no'} |"
+            f"{r.stop_reason or '-'} | {r.collisions} |"
         )
     return "\n".join(lines)
 

@@ -440,11 +440,17 @@ def evaluate_checkpoint(
 
 
 # ---------------------------------------------------------------------------- the record
-def _terminated(session: SessionLike) -> bool:
+def _stop_reason(session: SessionLike) -> str:
+    """The outcome's stop reason; for older sessions without one, from the planner's last
+    diagnostics (``rule`` when it said it terminated, else empty)."""
+    reason = str(getattr(session.outcome, "stop_reason", "") or "")
+    if reason:
+        return reason
     events = list(getattr(session.data, "events", []) or [])
     if events and str(events[-1].planner.get("terminated", "")).lower() == "true":
-        return True
-    return str(getattr(session.outcome, "reason", "")).startswith("planner terminated")
+        why = str(events[-1].planner.get("stop_reason", "") or "rule")
+        return "rule" if why == "low_information" else why.split(" ")[0]
+    return ""
 
 
 def _run_end(
@@ -528,6 +534,10 @@ def build_record(session: SessionLike) -> tuple[RunRecord, tuple[str, ...]]:
             if isinstance(getattr(monitor, key, None), int):
                 extra[f"object_map_{key}"] = getattr(monitor, key)
     extra["planning_iterations"] = sum(r.iteration > 0 for r in rows)
+    collisions = 0
+    if monitor is not None and callable(getattr(monitor, "figure", None)):
+        value = _float(monitor.figure("ap_sim", "collisions"), 0.0)
+        collisions = int(value) if math.isfinite(value) else 0
     if events:
         extra["steps_per_s"] = _number(events[-1].mapper, "steps_per_s")
     sim_params = params.get("ap_sim") or {}
@@ -546,7 +556,8 @@ def build_record(session: SessionLike) -> tuple[RunRecord, tuple[str, ...]]:
         class_names=tuple(scene.class_names),
         match_radius_m=float(settings.match_radius_m),
         wall_time_s=float(getattr(session.outcome, "wall_s", 0.0) or 0.0),
-        terminated=_terminated(session),
+        stop_reason=_stop_reason(session),
+        collisions=collisions,
         extra={k: float(v) for k, v in extra.items()},
     )
     return record, tuple(notes)

@@ -247,16 +247,24 @@ def _explore(args: argparse.Namespace) -> int:
     finally:
         signal.signal(signal.SIGINT, previous)
         signal.signal(signal.SIGTERM, previous_term)
+    print(f"explore: stop reason: {outcome.stop_reason} ({outcome.reason})", flush=True)
     if outcome.failed:
         print(f"explore: error: {outcome.reason}", file=sys.stderr)
-        return 1
-    if interrupted.is_set():
+    elif interrupted.is_set():
         print("explore: interrupted; nodes stopped", file=sys.stderr)
-        return 130
+    # A run that failed or was interrupted still gets its metrics.json (stop_reason says
+    # why; no reconstruction without the final checkpoint), so nothing it found is lost.
     if not args.no_eval:
-        session.evaluate()
+        try:
+            session.evaluate()
+        except Exception as err:  # noqa: BLE001 - the run's own outcome matters more
+            if not (outcome.failed or interrupted.is_set()):
+                raise
+            print(f"explore: could not evaluate the partial run: {err}", file=sys.stderr)
     print(f"explore: run directory {run_dir}")
-    return 0
+    if outcome.failed:
+        return 1
+    return 130 if interrupted.is_set() else 0
 
 
 if __name__ == "__main__":

@@ -213,8 +213,11 @@ class RunRecord:
     """Radius within which a detection matches a ground-truth object, metres."""
     wall_time_s: float = 0.0
     """Wall time of the whole run, seconds."""
-    terminated: bool = False
-    """Whether the planner's termination rule fired (False: distance or time budget)."""
+    stop_reason: str = ""
+    """Why the exploration ended (``launch_scripts.session.STOP_REASONS``: rule,
+    distance_budget, wall_budget, max_iterations, stuck, node_died, interrupted)."""
+    collisions: int = 0
+    """Trajectories the simulator stopped because they touched a surface."""
     extra: dict[str, float] = field(default_factory=dict)
     """Further scalar figures to put in metrics.json (e.g. train steps per second)."""
 
@@ -235,6 +238,12 @@ class RunRecord:
             raise ReportError(f"distance flown must not decrease over iterations, got {dist}")
         if not self.match_radius_m > 0:
             raise ReportError(f"match_radius_m must be > 0, got {self.match_radius_m}")
+
+
+    @property
+    def terminated(self) -> bool:
+        """Whether the planner's termination rule ended the run."""
+        return self.stop_reason == "rule"
 
 
 class ReportFiles(NamedTuple):
@@ -295,7 +304,9 @@ def _metrics(record: RunRecord) -> dict[str, Any]:
         "false_positives": sum(d.matched_object < 0 for d in record.detections),
         "train_steps": last.train_steps if last else 0,
         "wall_time_s": record.wall_time_s,
+        "stop_reason": record.stop_reason,
         "terminated": record.terminated,
+        "collisions": int(record.collisions),
         "objects_found_at_distance_fraction": {
             f"{int(f * 100)}%": objects_found_at(record, f * distance) for f in (0.25, 0.5, 1.0)
         },

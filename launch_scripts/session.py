@@ -17,7 +17,15 @@ from rclpy.signals import SignalHandlerOptions
 from launch_scripts.monitor import IterationEvent, RunMonitor
 from launch_scripts.supervisor import Supervisor
 
-__all__ = ["ExplorationSession", "Outcome"]
+__all__ = ["STOP_REASONS", "ExplorationSession", "Outcome"]
+
+STOP_REASONS = (
+    "rule", "distance_budget", "wall_budget", "max_iterations", "stuck", "node_died",
+    "interrupted",
+)
+"""Why a run's exploration ended: the planner's termination rule; the distance or wall-time
+budget; the iteration limit (launcher's or planner's); the planner found no way to make
+progress; a node died (or never came up); the user interrupted it."""
 
 _PACKAGES = {"ap_sim": "ap_sim", "ap_mapper": "ap_mapper", "ap_planner": "ap_planner"}
 
@@ -29,7 +37,9 @@ class Outcome:
     failed: bool = False
     """A node died or never came up; ``reason`` names it."""
     reason: str = ""
-    """Why the exploration stopped (termination rule, budget, failure, interrupt)."""
+    """Why the exploration stopped (termination rule, budget, failure, interrupt), for people."""
+    stop_reason: str = ""
+    """The same as one word (:data:`STOP_REASONS`)."""
     wall_s: float = 0.0
     """Seconds from start to the checkpoint."""
     checkpoint: Path | None = None
@@ -187,6 +197,11 @@ class ExplorationSession:
     def _fail(self, reason: str) -> None:
         self.outcome.failed = True
         self.outcome.reason = reason
+        self.outcome.stop_reason = "node_died"
+
+    def _stop(self, stop_reason: str, reason: str) -> None:
+        self.outcome.stop_reason = stop_reason
+        self.outcome.reason = reason
 
     def _check_children(
         self, supervisor: Supervisor, inproc: _InProcessNodes | None
@@ -211,7 +226,10 @@ class ExplorationSession:
     ) -> None:
         s = self.settings
         started = False
-        while not interrupted.is_set():
+        while True:
+            if interrupted.is_set():
+                self._stop("interrupted", "interrupted by the user")
+                return
             time.sleep(0.1)
             if not self._check_children(supervisor, inproc):
                 return
@@ -227,22 +245,24 @@ class ExplorationSession:
                     return
                 continue
             if monitor.text("ap_planner", "terminated") == "true":
-                why = monitor.text("ap_planner", "stop_reason")
-                self.outcome.reason = (
-                    "planner terminated: predictive information stayed below the threshold"
-                    if why in ("", "low_information")
-                    else f"planner stopped: {why}"
-                )
+                why = monitor.text("ap_planner", "stop_reason") or "rule"
+                if why.startswith("max_iterations"):
+                    why = "max_iterations"
+                if why not in STOP_REASONS:
+                    why = "rule"
+                self._stop(why, _PLANNER_STOPS.get(why, f"planner stopped: {why}"))
                 return
             distance = monitor.figure("ap_sim", "distance_flown", 0.0)
             if s.distance_budget_m > 0 and distance >= s.distance_budget_m:
-                self.outcome.reason = f"distance budget of {s.distance_budget_m:.1f} m reached"
+                self._stop(
+                    "distance_budget", f"distance budget of {s.distance_budget_m:.1f} m reached"
+                )
                 return
             if len(monitor.events) >= s.max_iterations:
-                self.outcome.reason = f"{s.max_iterations} iterations reached"
+                self._stop("max_iterations", f"{s.max_iterations} iterations reached")
                 return
             if elapsed > s.max_wall_s:
-                self.outcome.reason = f"wall-time budget of {s.max_wall_s:.0f} s reached"
+                self._stop("wall_budget", f"wall-time budget of {s.max_wall_s:.0f} s reached")
                 return
 
     def _finish(
@@ -290,6 +310,14 @@ class ExplorationSession:
         from launch_scripts.evaluate import evaluate_session
 
         return evaluate_session(self)
+
+
+_PLANNER_STOPS = {
+    "rule": "planner terminated by its rule (pi: predictive information stayed below the "
+    "threshold; frontier: no reachable frontier left)",
+    "stuck": "planner stuck: no progress for several iterations and no goal left to try",
+    "max_iterations": "planner reached its iteration limit",
+}
 
 
 class _InProcessNodes:

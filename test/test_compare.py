@@ -59,7 +59,7 @@ def _write_run(out: Path, scene: str, planner: str, seed: int = 0) -> Path:
                                                           8)
     record = RunRecord(planner=planner, scene=scene, seed=seed, iterations=tuple(rows),
                        path=np.zeros((0, 3)), objects=tuple(objects), reconstruction=rec,
-                       terminated=planner == "pi")
+                       stop_reason="rule" if planner == "pi" else "distance_budget")
     run_dir = out / RunSpec(scene, planner, seed).name
     write_report(record, run_dir)
     return run_dir

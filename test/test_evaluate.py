@@ -161,7 +161,7 @@ def test_report_with_checkpoint(scene, checkpoint, tmp_path):
     assert rec["depth_mse_m2"] >= 0 and rec["class_ce"] > 0
     assert 0.0 <= rec["coverage_1sigma"] <= 1.0
     assert rec["n_views"] == 2 * len(scene.rooms)
-    assert metrics["terminated"] is True
+    assert metrics["terminated"] is True and metrics["stop_reason"] == "rule"
     assert metrics["wall_time_s"] == 42.0
     assert metrics["seed"] == 3 and metrics["scene"] == "0" and metrics["planner"] == "pi"
     assert metrics["distance_m"] == 6.0  # the sim's at the end, after the last flight

@@ -123,9 +123,10 @@ def test_killing_a_node_stops_the_launcher_with_its_name(tmp_path) -> None:
         kids = _wait_children(proc, 3, 60)
         mapper = next(p for p, c in kids.items() if "-m ap_mapper" in c)
         os.kill(mapper, signal.SIGKILL)
-        _, err = proc.communicate(timeout=60)
+        out, err = proc.communicate(timeout=60)
         assert proc.returncode == 1
         assert "node 'ap_mapper' killed by signal 9" in err
+        assert "stop reason: node_died" in out
         assert not any(_alive(p) for p in kids)
     finally:
         if proc.poll() is None:
@@ -139,9 +140,9 @@ def test_ctrl_c_leaves_no_child_behind(tmp_path) -> None:
     try:
         kids = _wait_children(proc, 3, 60)
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
+        out, err = proc.communicate(timeout=60)
         assert proc.returncode == 130, err
-        assert "interrupted" in err
+        assert "interrupted" in err and "stop reason: interrupted" in out
         deadline = time.monotonic() + 5
         while time.monotonic() < deadline and any(_alive(p) for p in kids):
             time.sleep(0.1)
@@ -166,7 +167,10 @@ def test_tiny_exploration_end_to_end_and_bag_replays_into_a_fresh_mapper(tmp_pat
     assert list(run.glob("*.png")), "no plots"
     metrics = json.loads((run / "metrics.json").read_text())
     assert metrics["objects_total"] == 59 and metrics["iterations"] >= 1
-    assert metrics["terminated"] is True
+    # The tiny profile's planner stops after two iterations: that is its iteration limit, not
+    # the termination rule.
+    assert metrics["stop_reason"] == "max_iterations" and metrics["terminated"] is False
+    assert metrics["collisions"] == 0
     assert metrics["reconstruction"]["psnr_db"] > 5.0
     rows = (run / "iterations.csv").read_text().strip().splitlines()
     assert len(rows) >= 2  # header + at least one iteration

@@ -72,7 +72,7 @@ def make_record(with_views=True):
         reconstruction=ReconstructionMetrics(21.5, 0.04, 0.6, 0.7, n_views=8),
         views=views, free_space=TopDownGrid(grid, 0.1, (0.0, 0.0)),
         class_names=("none", "wall", "chair", "bed", "lamp", "tv", "sofa", "plant"),
-        wall_time_s=123.0, terminated=True, extra={"steps_per_s": 12.5, "bad": math.nan},
+        wall_time_s=123.0, stop_reason="rule", collisions=2, extra={"steps_per_s": 12.5, "bad": math.nan},
     )
 
 
@@ -81,6 +81,7 @@ def test_write_report_files_parse_and_hold_the_values(tmp_path):
     files = write_report(rec, tmp_path / "run")
     m = json.loads(files.metrics.read_text())
     assert m["planner"] == "pi" and m["seed"] == 7 and m["terminated"] is True
+    assert m["stop_reason"] == "rule" and m["collisions"] == 2
     assert m["objects_total"] == 4 and m["objects_found"] == 3
     assert m["found_fraction"] == pytest.approx(0.75)
     assert m["distance_m"] == pytest.approx(12.5)

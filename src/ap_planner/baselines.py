@@ -30,6 +30,7 @@ from .errors import PlannerError
 from .grid import build_planning_grid
 from .grid import shortest_paths as dijkstra_paths
 from .information import MODALITIES
+from .progress import ProgressGuard
 from .planner import (
     CandidateSet,
     IterationRecord,
@@ -236,6 +237,7 @@ class BaselinePlanner:
         self.builder = TrajectoryBuilder(config.timing(), config.yaw(), MinSnapConfig())
         self.rng = np.random.default_rng(config.seed if seed is None else seed)
         self.visited: list[npt.NDArray[np.float64]] = []
+        self.guard = ProgressGuard(config.progress())
         self.iteration = 0
         self.no_frontier_count = 0
         self.history: list[IterationRecord] = []
@@ -246,9 +248,17 @@ class BaselinePlanner:
         return self.mode == "frontier" and self.no_frontier_count >= self.config.patience
 
     def plan(self, start: npt.ArrayLike, yaw0: float) -> IterationRecord:
-        """Choose a goal and build its trajectory; a spin in place (warning) if none is left."""
+        """Choose a goal and build its trajectory; a spin in place (warning) if none is left.
+
+        Goals that failed recently are skipped; when the planner is stalled (no progress, see
+        :mod:`ap_planner.progress`) every remaining goal is tried, and if none can be built
+        the exploration ends with ``stop_reason = "stuck"``.
+        """
         start = np.asarray(start, dtype=np.float64).reshape(3)
+        occupancy = self.observed.occupancy()
         grid = build_planning_grid(self.observed.to_grid_map(), self.grid_config)
+        it = self.iteration + 1
+        self.guard.begin(it, start, int(np.count_nonzero(occupancy >= 0)))
         snap = (self.grid_config.radius_cells(grid.resolution) + 2.0) * grid.resolution
         n_views = self.sampling.n_views
         try:
@@ -258,7 +268,7 @@ class BaselinePlanner:
         goals = reachable_goal_cells(grid, paths, start, self.sampling.min_goal_distance)
         if self.mode == "frontier":
             labels, _ = frontier_clusters(
-                frontier_mask(self.observed.occupancy()), self.baseline.min_frontier_cells
+                frontier_mask(occupancy), self.baseline.min_frontier_cells
             )
             goals = goals[labels[goals[:, 0], goals[:, 1]] > 0] if len(goals) else goals
             if len(goals) and self.visited:
@@ -268,21 +278,26 @@ class BaselinePlanner:
                 goals = goals[d > self.baseline.visited_radius]
             if len(goals) == 0:
                 self.no_frontier_count += 1
-                return self._spin(start, yaw0, "no reachable unvisited frontier")
+                # Frontier's own rule decides when this ends (patience), not the watchdog.
+                return self._spin(start, yaw0, "no reachable unvisited frontier", may_stick=False)
             self.no_frontier_count = 0
+        goals = goals[~self.guard.blocked(grid.cell_to_world(goals))] if len(goals) else goals
+        if len(goals) == 0:
+            return self._spin(start, yaw0, "every reachable goal failed recently")
+        if self.mode == "frontier":
             dist = paths.distance[goals[:, 0], goals[:, 1]]
             order = np.argsort(dist, kind="stable")
             scores = -dist
         else:
-            if len(goals) == 0:
-                return self._spin(start, yaw0, "no known free cell reachable from the body")
             probs = frequency_distribution(
                 self.observed.seen[goals[:, 0], goals[:, 1]], self.baseline.beta
             )
             order = self.rng.choice(len(goals), size=len(goals), replace=False, p=probs)
             scores = probs
+        if not self.guard.stalled:
+            order = order[: max(1, self.sampling.n_candidates)]
         errors = []
-        for idx in order[: max(1, self.sampling.n_candidates)]:
+        for idx in order:
             cell = (int(goals[idx, 0]), int(goals[idx, 1]))
             try:
                 cand = candidate_to_goal(
@@ -297,9 +312,15 @@ class BaselinePlanner:
                 )
             except PlannerError as err:
                 errors.append(str(err))
+                self.guard.goal_failed(grid.cell_to_world(goals[idx]), it, str(err))
                 continue
+            if self.guard.hopeless:
+                return self._spin(start, yaw0, "flying to every goal tried changed nothing")
             self.visited.append(cand.goal)
-            warning = f"{len(errors)} goal(s) failed first: {errors[0]}" if errors else ""
+            notes = [self.guard.stall_message()] if self.guard.stalled else []
+            if errors:
+                notes.append(f"{len(errors)} goal(s) failed first: {errors[0]}")
+            warning = "; ".join(notes)
             return self._record(
                 CandidateSet((cand,), start, float(yaw0), False, warning),
                 float(scores[idx]),
@@ -307,15 +328,25 @@ class BaselinePlanner:
             )
         return self._spin(start, yaw0, f"every goal failed: {errors[0]}")
 
-    def _spin(self, start, yaw0: float, why: str) -> IterationRecord:
+    def _spin(self, start, yaw0: float, why: str, may_stick: bool = True) -> IterationRecord:
+        """A spin in place; when stalled (every goal tried) the exploration is stuck instead."""
         cand = spin_candidate(self.builder, start, yaw0, self.sampling.n_views)
-        warning = f"spinning in place: {why}"
+        stuck = may_stick and self.guard.stalled and not self.terminated
+        if stuck:
+            warning = f"stuck: no progress for {self.guard.idle} iterations and {why}"
+        else:
+            warning = f"spinning in place: {why}"
         return self._record(
-            CandidateSet((cand,), start, float(yaw0), True, warning), float("nan"), warning
+            CandidateSet((cand,), start, float(yaw0), True, warning, stuck=stuck),
+            float("nan"),
+            warning,
         )
 
     def _record(self, proposal: CandidateSet, score: float, warning: str) -> IterationRecord:
         self.iteration += 1
+        self.guard.handed_out(None if proposal.spin_only else proposal.candidates[0].goal)
+        terminated = self.terminated or proposal.stuck
+        stop = ("rule" if self.terminated else "stuck") if terminated else ""
         rec = IterationRecord(
             iteration=self.iteration,
             planner=self.mode,
@@ -325,10 +356,12 @@ class BaselinePlanner:
             chosen=0,
             best_pi=float("nan"),
             low_count=self.no_frontier_count,
-            terminated=self.terminated,
+            terminated=terminated,
             spin_only=proposal.spin_only,
             fallback=False,
             warning=warning,
+            stop_reason=stop,
+            no_progress=self.guard.idle,
         )
         self.history.append(rec)
         return rec

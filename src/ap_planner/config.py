@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass
 
 from .errors import PlannerError
+from .progress import ProgressConfig
 
 __all__ = [
     "BaselineConfig",
@@ -364,6 +365,17 @@ class PlannerConfig:
     """Seed of the planner's random generator."""
     max_iterations: int = 0
     """Stop after this many iterations (0 = no limit)."""
+    failed_goal_radius: float = 0.4
+    """Goals within this distance of a recently failed goal are not proposed, m."""
+    failed_goal_memory: int = 8
+    """Iterations a failed goal (no trajectory, or aborted by the vehicle) is remembered."""
+    stuck_iterations: int = 4
+    """Iterations without progress after which every remaining goal is tried; twice as many
+    end the exploration with stop_reason 'stuck'."""
+    progress_distance: float = 0.15
+    """Movement between planning times that counts as progress, m."""
+    progress_cells: int = 4
+    """Newly known map cells that count as progress."""
     beta: float = 1.0
     """Frequency baseline inverse temperature."""
     band: float = 0.25
@@ -396,6 +408,7 @@ class PlannerConfig:
         self.information()
         self.sampling()
         self.baseline()
+        self.progress()
 
     def grid(self) -> GridConfig:
         """The grid part."""
@@ -435,6 +448,16 @@ class PlannerConfig:
             n_views=self.n_views,
             flight_height=self.flight_height,
             min_goal_distance=self.min_goal_distance,
+        )
+
+    def progress(self) -> ProgressConfig:
+        """The failed-goal memory and no-progress watchdog."""
+        return ProgressConfig(
+            failed_goal_radius=self.failed_goal_radius,
+            failed_goal_memory=self.failed_goal_memory,
+            stuck_iterations=self.stuck_iterations,
+            progress_distance=self.progress_distance,
+            progress_cells=self.progress_cells,
         )
 
     def baseline(self) -> BaselineConfig:

@@ -46,7 +46,7 @@ from ap_msgs_py.image import image_to_array
 from ap_msgs_py.occupancy import occupancy_to_grid
 from ap_msgs_py.point_cloud import cloud_to_array
 from ap_msgs_py.runtime import declare_config, qos, run_nodes, stamp_to_ns
-from ap_msgs_py.status import goal_status_to_id, is_terminal
+from ap_msgs_py.status import STATUS_ABORTED, goal_status_to_id, is_terminal
 from ap_msgs_py.sync import ExactStampSynchronizer
 from ap_msgs_py.trajectory import matrices_to_path, states_to_trajectory
 
@@ -101,6 +101,7 @@ class PlannerNode(Node):
         self.last_record: IterationRecord | None = None
         self.errors = 0
         self.fallbacks = 0
+        self.aborted = 0
         self.terminated = False
         self._last_id = 0
         # Rendering state (pi).
@@ -180,6 +181,14 @@ class PlannerNode(Node):
             self._error(f"bad trajectory status: {err}")
             return
         if tid == self.expected_id and is_terminal(status) and not self.sim_done:
+            core = self.pi if self.pi is not None else self.baseline
+            if status == STATUS_ABORTED and core is not None and tid != 0:
+                core.guard.trajectory_failed(self.iteration, "the vehicle aborted its trajectory")
+                self.aborted += 1
+                self.get_logger().warning(
+                    f"trajectory {tid} was aborted by the vehicle; its goal is avoided for "
+                    f"{self.config.failed_goal_memory} iterations"
+                )
             self.sim_done = True
             self.sim_done_time_ns = self._now_ns()
             self._t_sim_done = time.monotonic()
@@ -294,7 +303,8 @@ class PlannerNode(Node):
                     self._request(new=False)
                 elif len(self.scored) >= len(self.proposal.candidates):
                     self.get_logger().warning(
-                        "no reply for the reference views; termination tests the raw best"
+                        "no reply for the reference views; the termination count is left as it "
+                        "was"
                     )
                     self._choose_scored()
                 else:
@@ -369,17 +379,16 @@ class PlannerNode(Node):
         limit = self.config.max_iterations
         self.terminated = rec.terminated or (limit > 0 and rec.iteration >= limit)
         if self.terminated:
-            self.stop_reason = (
-                "low_information" if rec.terminated else f"max_iterations ({limit})"
-            )
+            self.stop_reason = rec.stop_reason if rec.terminated else "max_iterations"
         if rec.warning:
             self.get_logger().warning(f"iteration {rec.iteration}: {rec.warning}")
         self._publish_candidates(rec)
         if self.terminated:
             self.state = "terminated"
             self.get_logger().info(
-                f"exploration terminated after {rec.iteration} iterations "
-                f"(low_count {rec.low_count}); no more trajectories"
+                f"exploration ended after {rec.iteration} iterations, stop reason "
+                f"{self.stop_reason} (low_count {rec.low_count}, no progress for "
+                f"{rec.no_progress}); no more trajectories"
             )
             self._publish_diagnostics()
             return
@@ -431,6 +440,7 @@ class PlannerNode(Node):
 
     def _publish_diagnostics(self) -> None:
         rec = self.last_record
+        core = self.pi if self.pi is not None else self.baseline
         scores = rec.modality_scores() if rec is not None else {}
         figures = {
             "iteration": self.iteration,
@@ -441,6 +451,9 @@ class PlannerNode(Node):
             "pi_semantic": scores.get("semantic", math.nan),
             "pi_occupancy": scores.get("occupancy", math.nan),
             "low_count": rec.low_count if rec is not None else 0,
+            "no_progress_iterations": rec.no_progress if rec is not None else 0,
+            "failed_goals": len(core.guard.memory.goals) if core is not None else 0,
+            "aborted_trajectories": self.aborted,
             "terminated": self.terminated,
             "stop_reason": self.stop_reason,
             "planner": self.config.planner,

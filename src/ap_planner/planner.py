@@ -39,6 +39,7 @@ from .information import (
     score_views,
 )
 from .minsnap import Trajectory, solve_min_snap
+from .progress import ProgressGuard
 from .timing import segment_times
 from .yaw import ballerina_yaw
 
@@ -218,6 +219,8 @@ class CandidateSet:
     """Why candidates are missing (empty if none is)."""
     reference: npt.NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 4, 4)))
     """(R, 4, 4) already-flown views to score alongside (calibrates termination)."""
+    stuck: bool = False
+    """No progress is possible (see :mod:`ap_planner.progress`): the exploration ends."""
 
     def all_views(self) -> npt.NDArray[np.float64]:
         """(N * M, 4, 4) every view, candidate-major."""
@@ -257,6 +260,11 @@ class IterationRecord:
     reference_pi: float = float("nan")
     """Score of the already-flown reference views (nan when none were scored); the
     termination rule tests ``best_pi - reference_pi`` when it is finite."""
+    stop_reason: str = ""
+    """Why no more trajectories follow (``rule`` or ``stuck``, see
+    :data:`ap_planner.progress.STOP_REASONS`); empty while exploring."""
+    no_progress: int = 0
+    """Iterations in a row without progress, this one included."""
 
     @property
     def chosen_candidate(self) -> Candidate:
@@ -319,17 +327,23 @@ def candidate_to_goal(
     wp[:, 2] = flight_height
     wp[0, 2] = start[2]
     # The min-snap curve bulges away from the waypoint polyline (most at doorway corners). A
-    # trajectory that leaves the traversable cells gets the midpoints of its segments as extra
-    # waypoints (they lie on line-of-sight segments, so they are traversable) and is solved
-    # again, which pulls it towards the polyline; after MAX_REFINE tries the goal is dropped.
+    # trajectory that leaves the traversable cells gets the midpoint of each segment where it
+    # does as an extra waypoint (midpoints lie on line-of-sight segments, so they are
+    # traversable) and is solved again, which pulls it towards the polyline there; after
+    # MAX_REFINE tries the goal is dropped. Only the offending segments are split, so the QP
+    # stays small (splitting every segment grew it eightfold in three tries).
     for _ in range(MAX_REFINE + 1):
         traj = builder.build(wp, yaw0)
-        bad = first_untraversable(traj, grid, start[:2], START_CLEARANCE_M)
-        if bad is None:
+        bad_t = untraversable_times(traj, grid, start[:2], START_CLEARANCE_M)
+        if len(bad_t) == 0:
             t, views = sample_views(traj, n_views)
             return Candidate(wp[-1].copy(), wp, traj, t, views)
-        mid = 0.5 * (wp[:-1] + wp[1:])
-        wp = np.insert(wp, np.arange(1, len(wp)), mid, axis=0)
+        breaks = traj.position.breaks
+        seg = np.unique(np.clip(np.searchsorted(breaks, bad_t, side="right") - 1, 0,
+                                len(wp) - 2))
+        mid = 0.5 * (wp[seg] + wp[seg + 1])
+        wp = np.insert(wp, seg + 1, mid, axis=0)
+    bad = traj.sample(bad_t[:1]).position[0, :2]
     raise PlannerError(
         f"trajectory to {np.round(wp[-1, :2], 2).tolist()} leaves known free space near "
         f"{np.round(bad, 2).tolist()} even with {len(wp)} waypoints"
@@ -342,29 +356,40 @@ START_CLEARANCE_M = 0.6
 """Samples this close to the start may lie in inflated cells (the body may start there)."""
 
 
-def first_untraversable(
+def untraversable_times(
     traj: Trajectory, grid: PlanningGrid, start_xy: npt.ArrayLike, clearance: float
-) -> npt.NDArray[np.float64] | None:
-    """First sampled position (every ~2 cm) outside the traversable cells, or None.
+) -> npt.NDArray[np.float64]:
+    """Times (s) of the sampled positions (every ~2 cm) outside the traversable cells.
 
     Samples within ``clearance`` metres of ``start_xy`` are exempt: after a collision stop or
     a spin near a wall the body itself may sit in an inflated cell.
     """
     duration = traj.path_duration
     if duration <= 0:
-        return None
+        return np.zeros(0)
     peak = max(float(np.abs(traj.sample(np.linspace(0, duration, 50)).velocity).max()), 1e-3)
     n = int(np.ceil(duration * peak / 0.02)) + 2
-    xy = traj.sample(np.linspace(0.0, duration, n)).position[:, :2]
+    t = np.linspace(0.0, duration, n)
+    xy = traj.sample(t).position[:, :2]
     rc = grid.world_to_cell(xy)
-    h, w = grid.shape
-    inside = (rc[:, 0] >= 0) & (rc[:, 0] < h) & (rc[:, 1] >= 0) & (rc[:, 1] < w)
+    inside = grid.inside(rc)
     ok = np.zeros(len(xy), dtype=bool)
     ok[inside] = grid.traversable[rc[inside, 0], rc[inside, 1]]
     ok |= np.linalg.norm(xy - np.asarray(start_xy, dtype=np.float64)[:2], axis=1) <= clearance
-    if ok.all():
+    return t[~ok]
+
+
+def first_untraversable(
+    traj: Trajectory, grid: PlanningGrid, start_xy: npt.ArrayLike, clearance: float
+) -> npt.NDArray[np.float64] | None:
+    """First sampled position (every ~2 cm) outside the traversable cells, or None.
+
+    See :func:`untraversable_times` for the exemption near the start.
+    """
+    bad_t = untraversable_times(traj, grid, start_xy, clearance)
+    if len(bad_t) == 0:
         return None
-    return xy[int(np.argmin(ok))]
+    return traj.sample(bad_t[:1]).position[0, :2]
 
 
 def spin_candidate(
@@ -390,6 +415,7 @@ class PIPlanner:
         self.builder = TrajectoryBuilder(config.timing(), config.yaw(), MinSnapConfig())
         self.rng = np.random.default_rng(config.seed if seed is None else seed)
         self.termination = Termination(self.information.threshold, self.information.patience)
+        self.guard = ProgressGuard(config.progress())
         self.iteration = 0
         self.history: list[IterationRecord] = []
         self.flown_views: list[npt.NDArray[np.float64]] = []
@@ -418,37 +444,49 @@ class PIPlanner:
         """
         start = np.asarray(start, dtype=np.float64).reshape(3)
         grid = build_planning_grid(grid_map, self.grid_config)
+        it = self.iteration + 1
+        self.guard.begin(it, start, int(np.count_nonzero(~grid.unknown)))
         n, m = self.sampling.n_candidates, self.sampling.n_views
         try:
             paths = dijkstra_paths(grid, start[:2], snap_radius=self._snap_radius(grid))
             cells = reachable_goal_cells(grid, paths, start, self.sampling.min_goal_distance)
         except PlannerError as err:
             return self._spin_set(start, yaw0, f"no path from the body: {err}")
+        if len(cells):
+            cells = cells[~self.guard.blocked(grid.cell_to_world(cells))]
         if len(cells) == 0:
-            return self._spin_set(start, yaw0, "no known free cell reachable from the body")
-        picks = self.rng.choice(len(cells), size=min(n, len(cells)), replace=False)
+            return self._spin_set(
+                start, yaw0, "no known free cell reachable from the body (or all failed recently)"
+            )
+        # Failed goals are replaced by others: up to 2 N tries, every goal once when stalled.
+        order = self.rng.permutation(len(cells))
+        if not self.guard.stalled:
+            order = order[: 2 * n]
         candidates, errors = [], []
-        for idx in picks:
+        for idx in order:
+            if len(candidates) == n:
+                break
+            cell = (int(cells[idx, 0]), int(cells[idx, 1]))
             try:
                 candidates.append(
                     candidate_to_goal(
-                        self.builder,
-                        grid,
-                        paths,
-                        start,
-                        yaw0,
-                        (int(cells[idx, 0]), int(cells[idx, 1])),
-                        self.sampling.flight_height,
-                        m,
+                        self.builder, grid, paths, start, yaw0, cell,
+                        self.sampling.flight_height, m,
                     )
                 )
             except PlannerError as err:
                 errors.append(str(err))
+                self.guard.goal_failed(grid.cell_to_world(cells[idx]), it, str(err))
         if not candidates:
             return self._spin_set(start, yaw0, f"every candidate failed: {errors[0]}")
-        warning = f"{len(errors)} candidate(s) failed: {errors[0]}" if errors else ""
+        notes = [self.guard.stall_message()] if self.guard.stalled else []
+        if errors:
+            notes.append(f"{len(errors)} candidate(s) failed: {errors[0]}")
+        if self.guard.hopeless:
+            return self._spin_set(start, yaw0, "flying to every goal tried changed nothing")
         return CandidateSet(
-            tuple(candidates), start, float(yaw0), False, warning, self.reference_views()
+            tuple(candidates), start, float(yaw0), False, "; ".join(notes),
+            self.reference_views(),
         )
 
     def choose(
@@ -463,14 +501,22 @@ class PIPlanner:
             proposal: from :meth:`propose`.
             entropies: (N * M, 4) entropies of ``proposal.all_views()``, in order.
             reference: entropies of ``proposal.reference`` (None or empty: not scored). With
-                them the termination rule tests the best score minus theirs.
+                them the termination rule tests the best score minus theirs. When the
+                proposal has reference views but their entropies are missing (no reply), the
+                excess is unknown and the rule is left as it was (neither counted nor reset),
+                as in :meth:`fallback`.
         """
         scores = score_candidates(entropies, len(proposal.candidates), self.information)
         best = float(scores.total[scores.best])
         ref = math.nan
         if reference is not None and len(reference.marginal) > 0:
             ref = score_views(reference, self.information)
-        terminated = self.termination.update(best - ref if math.isfinite(ref) else best)
+        if math.isfinite(ref):
+            terminated = self.termination.update(best - ref)
+        elif len(proposal.reference):
+            terminated = self.termination.terminated
+        else:
+            terminated = self.termination.update(best)
         return self._record(
             proposal,
             scores.per_modality,
@@ -533,7 +579,10 @@ class PIPlanner:
         return self.choose(proposal, source(proposal.all_views()), reference)
 
     def spin_record(self, proposal: CandidateSet) -> IterationRecord:
-        """Record of a spin-in-place iteration (no scoring; termination unchanged)."""
+        """Record of a spin-in-place iteration (no scoring; termination unchanged).
+
+        A stuck proposal (no progress possible) terminates with ``stop_reason = "stuck"``.
+        """
         n = len(proposal.candidates)
         return self._record(
             proposal,
@@ -543,7 +592,7 @@ class PIPlanner:
             float("nan"),
             proposal.warning,
             fallback=False,
-            terminated=self.termination.terminated,
+            terminated=self.termination.terminated or proposal.stuck,
         )
 
     def _record(
@@ -553,6 +602,10 @@ class PIPlanner:
         self.iteration += 1
         if not proposal.spin_only:
             self.flown_views.append(proposal.candidates[chosen].views)
+        self.guard.handed_out(None if proposal.spin_only else proposal.candidates[chosen].goal)
+        stop = ""
+        if terminated:
+            stop = "stuck" if proposal.stuck and not self.termination.terminated else "rule"
         rec = IterationRecord(
             iteration=self.iteration,
             planner="pi",
@@ -567,12 +620,18 @@ class PIPlanner:
             fallback=fallback,
             warning=warning,
             reference_pi=float(reference_pi),
+            stop_reason=stop,
+            no_progress=self.guard.idle,
         )
         self.history.append(rec)
         return rec
 
     def _spin_set(self, start, yaw0: float, warning: str) -> CandidateSet:
+        """A spin in place; when stalled (every goal tried) the exploration is stuck instead."""
         cand = spin_candidate(self.builder, start, yaw0, self.sampling.n_views)
+        if self.guard.stalled:
+            why = f"stuck: no progress for {self.guard.idle} iterations and {warning}"
+            return CandidateSet((cand,), start, float(yaw0), True, why, stuck=True)
         return CandidateSet((cand,), start, float(yaw0), True, f"spinning in place: {warning}")
 
     def _snap_radius(self, grid: PlanningGrid) -> float:
