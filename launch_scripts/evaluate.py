@@ -441,8 +441,11 @@ def evaluate_checkpoint(
 
 # ---------------------------------------------------------------------------- the record
 def _stop_reason(session: SessionLike) -> str:
-    """The outcome's stop reason; for older sessions without one, from the planner's last
-    diagnostics (``rule`` when it said it terminated, else empty)."""
+    """The outcome's stop reason.
+
+    For older sessions without one: from the planner's last diagnostics (``rule`` when it
+    said it terminated, else empty).
+    """
     reason = str(getattr(session.outcome, "stop_reason", "") or "")
     if reason:
         return reason

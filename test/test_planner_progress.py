@@ -181,7 +181,7 @@ def test_missing_reference_reply_leaves_the_termination_count():
     pi = PIPlanner(cfg)
     start = np.array([0.0, 0.0, 1.5])
     low = _flat_entropies
-    for k in range(2):  # two low iterations (the first has no reference to ask for)
+    for _ in range(2):  # two low iterations (the first has no reference to ask for)
         prop = pi.propose(_room(), start, 0.0)
         ref = low(prop.reference) if len(prop.reference) else None
         pi.choose(prop, low(prop.all_views()), ref)

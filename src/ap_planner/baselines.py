@@ -30,7 +30,6 @@ from .errors import PlannerError
 from .grid import build_planning_grid
 from .grid import shortest_paths as dijkstra_paths
 from .information import MODALITIES
-from .progress import ProgressGuard
 from .planner import (
     CandidateSet,
     IterationRecord,
@@ -39,6 +38,7 @@ from .planner import (
     reachable_goal_cells,
     spin_candidate,
 )
+from .progress import ProgressGuard
 
 __all__ = [
     "BaselinePlanner",

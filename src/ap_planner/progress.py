@@ -9,9 +9,10 @@ Every planner (predictive information and both baselines) owns one :class:`Progr
 * **No progress is noticed.** An iteration makes progress when the body moved at least
   ``progress_distance`` since the previous planning time, or the map knows at least
   ``progress_cells`` more cells than at the last planning time that made progress (the
-  known cells of both maps only grow, so slow mapping still counts). After ``stuck_iterations`` iterations
-  in a row without progress the planner is *stalled*: it says so (the record's warning, the
-  node's log and /diagnostics) and tries every remaining goal instead of a sample of them. If
+  known cells of both maps only grow, so slow mapping still counts). After
+  ``stuck_iterations`` iterations in a row without progress the planner is *stalled*: it says
+  so (the record's warning, the node's log and /diagnostics) and tries every remaining goal
+  instead of a sample of them. If
   none can be built, or the stall goes on for another ``stuck_iterations`` iterations, the
   exploration ends with ``stop_reason = "stuck"`` instead of spinning until a budget runs out.
 """
