@@ -88,8 +88,8 @@ def _tables(runs: Sequence[RunResult], budget_m: float) -> tuple[str, str]:
     heads = [f"@{int(f * 100)}% ({f * budget_m:.1f} m)" for f in FRACTIONS]
     found = [
         "| scene | planner | seed | " + " | ".join(heads)
-        + " | objects | distance (m) | iterations | wall (s) |",
-        "|---|---|---|" + "---|" * len(heads) + "---|---|---|---|",
+        + " | objects | distance (m) | iterations | wall (s) | stop reason | collisions |",
+        "|---|---|---|" + "---|" * len(heads) + "---|---|---|---|---|---|",
     ]
     timing = [
         "| scene | planner | seed | train (s) | render (s) | plan (s) | flight (s) | other (s) "
@@ -101,7 +101,7 @@ def _tables(runs: Sequence[RunResult], budget_m: float) -> tuple[str, str]:
         found.append(
             f"| {r.scene} | {r.planner} | {r.seed} | " + " | ".join(str(v) for v in at.values())
             + f" | {r.objects_total} | {r.distance_m:.1f} | {len(r.iterations)} | "
-            f"{r.wall_time_s:.0f} |"
+            f"{r.wall_time_s:.0f} | {r.stop_reason or '-'} | {r.collisions} |"
         )
         t = time_split(r)
         timing.append(
@@ -166,6 +166,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     print("Objects found at fractions of the distance budget\n\n" + found + "\n")
     print("Wall time per planning iteration (mean)\n\n" + timing + "\n")
     print("Planner comparison\n\n" + format_table(comparison) + "\n")
+    stops: dict[str, int] = {}
+    for r in runs:
+        stops[r.stop_reason or "-"] = stops.get(r.stop_reason or "-", 0) + 1
+    print("Stop reasons: " + ", ".join(f"{k} {v}" for k, v in sorted(stops.items()))
+          + f"; collisions {sum(r.collisions for r in runs)} (goal 0); runs stuck "
+          f"{stops.get('stuck', 0)} (goal 0)\n")
     (out / "bench.json").write_text(json.dumps({
         "profile": args.profile, "distance_budget_m": args.distance_budget,
         "runs": [
@@ -173,6 +179,7 @@ def main(argv: Sequence[str] | None = None) -> int:
              "found_at_budget": found_at_budget(r, args.distance_budget),
              "objects_total": r.objects_total, "distance_m": r.distance_m,
              "iterations": len(r.iterations), "wall_time_s": r.wall_time_s,
+             "stop_reason": r.stop_reason, "collisions": r.collisions,
              "time_per_iteration_s": {k: (v if math.isfinite(v) else None)
                                       for k, v in time_split(r).items()}}
             for r in runs
