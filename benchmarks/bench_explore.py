@@ -1,24 +1,32 @@
-"""Exploration benchmark: the three planners on two generated scenes, same distance budget.
+"""Exploration benchmark: the three planners over several scenes and seeds, per-scene budgets.
 
-For each (scene, planner) it runs ``python -m launch_scripts.explore`` (through
-:func:`launch_scripts.compare.run_grid`, so Ctrl-C stops the running exploration cleanly) and
-prints:
+For each scene it first builds the ground-truth **oracle tour** (:mod:`ap_sim.oracle`: greedy
+360-degree panoramas at flight height joined by grid shortest paths) and sets the scene's
+distance budget to ``--budget-factor`` times the oracle's distance to see every visible object
+(or ``--distance-budget`` for all). Then for each (scene, seed, planner) it runs
+``python -m launch_scripts.explore`` (through :func:`launch_scripts.compare.run_grid`, so
+Ctrl-C stops the running exploration cleanly) and prints:
 
-1. objects found at 25 / 50 / 100 % of the distance budget (a run that terminated earlier
-   keeps its final count);
-2. wall time per planning iteration, split into waiting for training (``train_s``), rendering
-   for the planner (``render_s``), planning (``plan_s``), flight (``flight_s``) and the rest
-   (``other``: waiting for odometry and the occupancy slice, diagnostics latency), from each
-   run's ``iterations.csv``;
-3. the planner comparison table of :mod:`launch_scripts.compare`.
+1. objects found at 25 / 50 / 100 % of the budget, the stop reason and collisions per run;
+2. per planner (mean ± std over scenes and seeds): the area under the found-fraction vs
+   distance curve over the first half of the budget (``AUC½``: the mean fraction of the
+   scene's objects found over [0, budget / 2]), found fractions at 25 / 50 / 100 %, PSNR and
+   depth MSE of the final NeRF at matched distance, the runs that ended by the rule, stuck
+   runs and collisions; PI's AUC½ as a multiple of each baseline's;
+3. per scene: the oracle's distance to 80 % of the objects and each run's 80 %-distance as a
+   multiple of it (inf: never reached 80 %);
+4. wall time per planning iteration split into training wait, rendering, planning, flight;
+5. the planner comparison table of :mod:`launch_scripts.compare`.
 
 Run::
 
-    .venv/bin/python benchmarks/bench_explore.py --profile tiny --distance-budget 4
-    .venv/bin/python benchmarks/bench_explore.py --profile default --distance-budget 30
+    .venv/bin/python benchmarks/bench_explore.py --profile tiny --scenes 0 --seeds 0 \
+        --distance-budget 4
+    .venv/bin/python benchmarks/bench_explore.py   # default: 3 scenes of 2+ families x 2 seeds
 
-Results (run directories, comparison.*, bench.json) go to ``--out`` (default
-``runs/bench_explore-<time>``); an existing ``--out`` reuses its finished runs.
+Results (run directories, oracle.json, comparison.*, bench.json, bench_explore.png) go to
+``--out`` (default ``runs/bench_explore-<time>``); an existing ``--out`` reuses its finished
+runs.
 """
 
 from __future__ import annotations
@@ -38,10 +46,10 @@ import numpy as np
 
 from launch_scripts.compare import (
     RunResult,
+    RunSpec,
     collect,
     compare_runs,
     format_table,
-    grid_specs,
     run_grid,
     write_comparison,
 )
@@ -50,11 +58,32 @@ FRACTIONS = (0.25, 0.5, 1.0)
 """Fractions of the distance budget at which objects found are reported."""
 PARTS = ("train_s", "render_s", "plan_s", "flight_s")
 """Per-iteration wall-time columns of iterations.csv."""
+DEFAULT_SCENES = ("apartment:0", "office:1", "open:2")
+"""Three scenes of three generator families (ap_sim.families)."""
+AUC_POINTS = 101
+"""Samples of the found-fraction curve over the first half of the budget."""
 
 
 def found_at_budget(run: RunResult, budget_m: float) -> dict[str, int]:
     """Objects found by ``run`` at each fraction of the distance budget."""
     return {f"{int(f * 100)}%": run.found_at(f * budget_m) for f in FRACTIONS}
+
+
+def auc_first_half(run: RunResult, budget_m: float) -> float:
+    """Mean fraction of the scene's objects found over distances [0, budget / 2]."""
+    if run.objects_total == 0:
+        return math.nan
+    d = np.linspace(0.0, 0.5 * budget_m, AUC_POINTS)
+    return float(np.mean([run.found_at(x) for x in d]) / run.objects_total)
+
+
+def distance_to_fraction(run: RunResult, fraction: float) -> float:
+    """Distance flown when ``fraction`` of the objects were first found (inf: never)."""
+    need = math.ceil(fraction * run.objects_total - 1e-9)
+    for row in run.iterations:
+        if row.objects_found >= need:
+            return float(row.distance_m)
+    return math.inf
 
 
 def time_split(run: RunResult) -> dict[str, float]:
@@ -82,101 +111,255 @@ def time_split(run: RunResult) -> dict[str, float]:
     return out
 
 
-def _tables(runs: Sequence[RunResult], budget_m: float) -> tuple[str, str]:
+def _ms(values: Sequence[float], digits: int = 2) -> str:
+    v = np.asarray([x for x in values if math.isfinite(x)], dtype=np.float64)
+    if v.size == 0:
+        return "-"
+    if v.size == 1:
+        return f"{v[0]:.{digits}f}"
+    return f"{v.mean():.{digits}f} ± {v.std():.{digits}f}"
+
+
+def _order(runs: Sequence[RunResult]) -> list[RunResult]:
     order = {"pi": 0, "frontier": 1, "frequency": 2}
-    runs = sorted(runs, key=lambda r: (r.scene, order.get(r.planner, 3), r.seed))
-    heads = [f"@{int(f * 100)}% ({f * budget_m:.1f} m)" for f in FRACTIONS]
-    found = [
-        "| scene | planner | seed | " + " | ".join(heads)
-        + " | objects | distance (m) | iterations | wall (s) | stop reason | collisions |",
-        "|---|---|---|" + "---|" * len(heads) + "---|---|---|---|---|---|",
+    return sorted(runs, key=lambda r: (r.scene, order.get(r.planner, 3), r.seed))
+
+
+def run_table(runs: Sequence[RunResult], budgets: dict[str, float],
+              oracle: dict[str, dict[str, float]]) -> str:
+    """Per run: objects found at the budget fractions, 80 %-distance vs the oracle, ending."""
+    lines = [
+        "| scene | planner | seed | budget (m) | @25% | @50% | @100% | objects | AUC½ | "
+        "80 % at (m) | × oracle | distance (m) | iterations | stop reason | collisions | "
+        "wall (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    timing = [
+    for r in _order(runs):
+        b = budgets[r.scene]
+        at = found_at_budget(r, b)
+        d80 = distance_to_fraction(r, 0.8)
+        o80 = oracle.get(r.scene, {}).get("distance_80_m", math.nan)
+        lines.append(
+            f"| {r.scene} | {r.planner} | {r.seed} | {b:.1f} | "
+            + " | ".join(str(v) for v in at.values())
+            + f" | {r.objects_total} | {auc_first_half(r, b):.3f} | {d80:.1f} | "
+            f"{d80 / o80 if o80 > 0 else math.nan:.2f} | {r.distance_m:.1f} | "
+            f"{len(r.iterations)} | {r.stop_reason or '-'} | {r.collisions} | "
+            f"{r.wall_time_s:.0f} |"
+        )
+    return "\n".join(lines)
+
+
+def planner_summary(runs: Sequence[RunResult], budgets: dict[str, float]) -> tuple[str, dict]:
+    """Per planner over scenes and seeds: the figures of the issue's goals, and the ratios."""
+    comparison = compare_runs(runs)
+    rows = {(r.scene, r.planner, r.seed): r for r in comparison.rows}
+    planners = [p for p in ("pi", "frontier", "frequency") if any(r.planner == p for r in runs)]
+    planners += sorted({r.planner for r in runs} - set(planners))
+    lines = [
+        "| planner | runs | AUC½ | found @25% | found @50% | found @100% | PSNR @ matched (dB) "
+        "| depth MSE @ matched (m²) | ended by rule | stuck | collisions |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    summary: dict[str, dict[str, Any]] = {}
+    for p in planners:
+        mine = [r for r in runs if r.planner == p]
+        auc = [auc_first_half(r, budgets[r.scene]) for r in mine]
+        frac = {f: [r.found_at(f * budgets[r.scene]) / max(1, r.objects_total) for r in mine]
+                for f in FRACTIONS}
+        psnr = [rows[r.scene, r.planner, r.seed].psnr_db for r in mine]
+        dmse = [rows[r.scene, r.planner, r.seed].depth_mse_m2 for r in mine]
+        rule = sum(r.stop_reason == "rule" for r in mine)
+        stuck = sum(r.stop_reason == "stuck" for r in mine)
+        coll = sum(r.collisions for r in mine)
+        lines.append(
+            f"| {p} | {len(mine)} | {_ms(auc, 3)} | " + " | ".join(_ms(frac[f]) for f in FRACTIONS)
+            + f" | {_ms(psnr)} | {_ms(dmse, 4)} | {rule}/{len(mine)} | {stuck} | {coll} |"
+        )
+        summary[p] = {
+            "runs": len(mine), "auc_half": float(np.nanmean(auc)) if mine else math.nan,
+            "auc_half_std": float(np.nanstd(auc)) if mine else math.nan,
+            "psnr_db": float(np.nanmean(psnr)) if mine else math.nan,
+            "depth_mse_m2": float(np.nanmean(dmse)) if mine else math.nan,
+            "ended_by_rule": rule, "stuck": stuck, "collisions": coll,
+        }
+    text = "\n".join(lines)
+    if "pi" in summary:
+        for base in ("frontier", "frequency"):
+            if base in summary and summary[base]["auc_half"] > 0:
+                ratio = summary["pi"]["auc_half"] / summary[base]["auc_half"]
+                summary["pi"][f"auc_half_vs_{base}"] = ratio
+                text += f"\n\nPI AUC½ / {base} AUC½ = {ratio:.3f}"
+    return text, summary
+
+
+def timing_table(runs: Sequence[RunResult]) -> str:
+    """Mean wall time per planning iteration, split."""
+    lines = [
         "| scene | planner | seed | train (s) | render (s) | plan (s) | flight (s) | other (s) "
         "| per iteration (s) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for r in runs:
-        at = found_at_budget(r, budget_m)
-        found.append(
-            f"| {r.scene} | {r.planner} | {r.seed} | " + " | ".join(str(v) for v in at.values())
-            + f" | {r.objects_total} | {r.distance_m:.1f} | {len(r.iterations)} | "
-            f"{r.wall_time_s:.0f} | {r.stop_reason or '-'} | {r.collisions} |"
-        )
+    for r in _order(runs):
         t = time_split(r)
-        timing.append(
+        lines.append(
             f"| {r.scene} | {r.planner} | {r.seed} | "
             + " | ".join(f"{t[k]:.2f}" for k in (*PARTS, "other", "total")) + " |"
         )
-    return "\n".join(found), "\n".join(timing)
+    return "\n".join(lines)
+
+
+def scene_oracles(
+    scenes: Sequence[str], out: Path, *, flight_height: float, clearance: float
+) -> dict[str, dict[str, float]]:
+    """The oracle tour of each scene (cached in ``out/oracle.json``)."""
+    from ap_sim.loaders import load_scene
+    from ap_sim.oracle import OracleConfig, oracle_tour
+
+    path = out / "oracle.json"
+    cache: dict[str, dict[str, float]] = {}
+    if path.exists():
+        cache = json.loads(path.read_text())
+    for spec in scenes:
+        if spec in cache:
+            continue
+        t0 = time.monotonic()
+        tour = oracle_tour(load_scene(spec),
+                           OracleConfig(flight_height=flight_height, clearance=clearance))
+        cache[spec] = {
+            "objects_total": tour.objects_total, "objects_visible": tour.objects_visible,
+            "distance_80_m": tour.distance_to(0.8),
+            "distance_visible_m": float(tour.distance_m[-1]),
+            "panoramas": len(tour.positions), "seconds": time.monotonic() - t0,
+        }
+    path.write_text(json.dumps(cache, indent=1) + "\n")
+    return cache
+
+
+def plot_curves(runs: Sequence[RunResult], budgets: dict[str, float], path: Path) -> None:
+    """Found fraction vs distance as a fraction of the scene's budget, mean ± std per planner."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6.5, 4.2), layout="constrained")
+    ax = fig.add_subplot()
+    x = np.linspace(0.0, 1.0, 101)
+    for p in ("pi", "frontier", "frequency"):
+        mine = [r for r in runs if r.planner == p]
+        if not mine:
+            continue
+        y = np.array([[r.found_at(f * budgets[r.scene]) / max(1, r.objects_total) for f in x]
+                      for r in mine])
+        (line,) = ax.plot(x, y.mean(0), lw=1.8, label=f"{p} ({len(mine)} runs)")
+        if len(mine) > 1:
+            ax.fill_between(x, y.mean(0) - y.std(0), y.mean(0) + y.std(0),
+                            color=line.get_color(), alpha=0.15, lw=0)
+    ax.axvline(0.5, color="0.5", ls=":", lw=1)
+    ax.set_xlabel("distance flown / scene budget")
+    ax.set_ylabel("fraction of objects localized")
+    ax.set_ylim(0, 1)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    ax.set_title("objects found vs distance (mean ± std over scenes and seeds)")
+    FigureCanvasAgg(fig)
+    fig.savefig(path, dpi=110)
 
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--profile", default="default", help="tiny | default | paper | path.yaml")
-    p.add_argument("--distance-budget", type=float, default=30.0, help="metres per run")
-    p.add_argument("--scenes", nargs="+", default=["0", "1"], help="generator seeds")
+    p.add_argument("--distance-budget", type=float, default=None,
+                   help="metres for every scene (default: --budget-factor x the oracle's)")
+    p.add_argument("--budget-factor", type=float, default=2.0,
+                   help="scene budget = this x the oracle's distance to all visible objects")
+    p.add_argument("--scenes", nargs="+", default=list(DEFAULT_SCENES),
+                   help="scene specs (family:seed, a seed, or a path)")
     p.add_argument("--planners", nargs="+", default=["pi", "frontier", "frequency"])
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="run seeds")
     p.add_argument("--out", type=Path, default=None, help="default runs/bench_explore-<time>")
     p.add_argument("--single-process", action="store_true")
     p.add_argument("--max-wall", type=float, default=None, help="seconds per run")
     p.add_argument("--no-run", action="store_true", help="only report the runs in --out")
+    p.add_argument("--no-oracle", action="store_true",
+                   help="skip the oracle tours (needs --distance-budget)")
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the benchmark; returns 0 when every run finished."""
     args = _parser().parse_args(argv)
-    if not args.distance_budget > 0:
+    if args.distance_budget is not None and not args.distance_budget > 0:
         print("bench_explore: --distance-budget must be > 0 metres", file=sys.stderr)
         return 2
     out: Path = args.out or Path("runs") / time.strftime("bench_explore-%Y%m%d-%H%M%S")
-    specs = grid_specs(args.scenes, args.planners, [args.seed])
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.monotonic()
+    from launch_scripts.explore import load_profile
+
+    planner_params = load_profile(args.profile)["planner"]
+    sim_params = load_profile(args.profile)["sim"]
+    clearance = float(sim_params.get("collision_radius", 0.12)) + float(
+        planner_params.get("dilation_radius", 0.25))
+    if args.no_oracle and args.distance_budget is None:
+        print("bench_explore: --no-oracle needs --distance-budget", file=sys.stderr)
+        return 2
+    oracle = {} if args.no_oracle else scene_oracles(
+        args.scenes, out, flight_height=float(planner_params.get("flight_height", 1.5)),
+        clearance=min(clearance, 0.5),
+    )
+    budgets = {
+        s: float(args.distance_budget) if args.distance_budget is not None
+        else round(args.budget_factor * oracle[s]["distance_visible_m"], 1)
+        for s in args.scenes
+    }
+    specs = [RunSpec(s, p, k) for s in args.scenes for k in args.seeds for p in args.planners]
     interrupted = threading.Event()
     failed = 0
-    t0 = time.monotonic()
     if not args.no_run:
-        out.mkdir(parents=True, exist_ok=True)
 
         def _on_signal(_signum: int, _frame: Any) -> None:
             interrupted.set()
 
         previous = signal.signal(signal.SIGINT, _on_signal)
         try:
-            statuses = run_grid(
-                specs, out, profile=args.profile, distance_budget=args.distance_budget,
-                single_process=args.single_process, interrupted=interrupted,
-                extra=["--max-wall", str(args.max_wall)] if args.max_wall else [],
-            )
+            for scene in args.scenes:
+                statuses = run_grid(
+                    [s for s in specs if s.scene == scene], out, profile=args.profile,
+                    distance_budget=budgets[scene], single_process=args.single_process,
+                    interrupted=interrupted,
+                    extra=["--max-wall", str(args.max_wall)] if args.max_wall else [],
+                )
+                failed += sum(s.returncode != 0 for s in statuses)
         finally:
             signal.signal(signal.SIGINT, previous)
-        failed = sum(s.returncode != 0 for s in statuses)
     runs, problems = collect([out / s.name for s in specs])
     for problem in problems:
         print(f"bench_explore: skipped: {problem}", file=sys.stderr)
     if not runs:
         print("bench_explore: no finished runs", file=sys.stderr)
         return 1
-    found, timing = _tables(runs, args.distance_budget)
     comparison = compare_runs(runs)
     write_comparison(comparison, out)
-    print(f"\nprofile {args.profile}, distance budget {args.distance_budget:.1f} m, "
-          f"{len(runs)} runs, {time.monotonic() - t0:.0f} s\n")
-    print("Objects found at fractions of the distance budget\n\n" + found + "\n")
-    print("Wall time per planning iteration (mean)\n\n" + timing + "\n")
-    print("Planner comparison\n\n" + format_table(comparison) + "\n")
-    stops: dict[str, int] = {}
-    for r in runs:
-        stops[r.stop_reason or "-"] = stops.get(r.stop_reason or "-", 0) + 1
-    print("Stop reasons: " + ", ".join(f"{k} {v}" for k, v in sorted(stops.items()))
-          + f"; collisions {sum(r.collisions for r in runs)} (goal 0); runs stuck "
-          f"{stops.get('stuck', 0)} (goal 0)\n")
+    plot_curves(runs, budgets, out / "bench_explore.png")
+    summary_text, summary = planner_summary(runs, budgets)
+    print(f"\nprofile {args.profile}, {len(runs)} runs, {time.monotonic() - t0:.0f} s\n")
+    print("Oracle per scene (ground-truth panorama tour)\n")
+    for s in args.scenes if oracle else ():
+        o = oracle[s]
+        print(f"- {s}: {o['objects_visible']}/{o['objects_total']} objects visible from the "
+              f"lattice, 80 % seen after {o['distance_80_m']:.1f} m, all visible after "
+              f"{o['distance_visible_m']:.1f} m; budget {budgets[s]:.1f} m")
+    print("\nRuns\n\n" + run_table(runs, budgets, oracle) + "\n")
+    print("Per planner (mean ± std over scenes and seeds)\n\n" + summary_text + "\n")
+    print("Wall time per planning iteration (mean)\n\n" + timing_table(runs) + "\n")
+    print("Planner comparison (launch_scripts.compare)\n\n" + format_table(comparison) + "\n")
     (out / "bench.json").write_text(json.dumps({
-        "profile": args.profile, "distance_budget_m": args.distance_budget,
+        "profile": args.profile, "budgets_m": budgets, "oracle": oracle, "planners": summary,
         "runs": [
             {"scene": r.scene, "planner": r.planner, "seed": r.seed,
-             "found_at_budget": found_at_budget(r, args.distance_budget),
+             "found_at_budget": found_at_budget(r, budgets[r.scene]),
+             "auc_half": auc_first_half(r, budgets[r.scene]),
+             "distance_80_m": distance_to_fraction(r, 0.8),
              "objects_total": r.objects_total, "distance_m": r.distance_m,
              "iterations": len(r.iterations), "wall_time_s": r.wall_time_s,
              "stop_reason": r.stop_reason, "collisions": r.collisions,
@@ -184,7 +367,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                       for k, v in time_split(r).items()}}
             for r in runs
         ],
-    }, indent=1) + "\n")
+    }, indent=1, default=lambda x: None) + "\n")
     print(f"bench_explore: results in {out}")
     if interrupted.is_set():
         return 130

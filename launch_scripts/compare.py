@@ -27,6 +27,7 @@ import csv
 import json
 import math
 import re
+import shutil
 import signal
 import sys
 import threading
@@ -556,10 +557,12 @@ def run_grid(
             break
         run_dir = out_dir / spec.name
         head = f"[{i + 1}/{len(specs)}] {spec.name}"
-        if (run_dir / "metrics.json").exists():
+        if _finished(run_dir):
             statuses.append(RunStatus(spec, run_dir, 0, True, f"{head}: reused finished run"))
             print(statuses[-1].message, flush=True)
             continue
+        if run_dir.exists():  # an interrupted or failed run: start it again
+            shutil.rmtree(run_dir)
         print(f"{head}: exploring ...", flush=True)
         sup = Supervisor(log_dir=None if verbose else out_dir / "logs")
         argv = explore_argv(spec, run_dir, profile=profile, distance_budget=distance_budget,
@@ -585,6 +588,19 @@ def run_grid(
         statuses.append(RunStatus(spec, run_dir, code, False, message))
         print(message, flush=True)
     return statuses
+
+
+def _finished(run_dir: Path) -> bool:
+    """Whether ``run_dir`` holds a run that ended on its own (not interrupted, no node died).
+
+    Failed and interrupted runs write ``metrics.json`` too (nothing they found is lost), but
+    a rerun of the grid runs them again.
+    """
+    try:
+        m = json.loads((run_dir / "metrics.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return False
+    return m.get("stop_reason") not in ("interrupted", "node_died")
 
 
 def _summary(run_dir: Path) -> str:

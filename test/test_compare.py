@@ -230,10 +230,15 @@ def test_bench_explore_reports_budget_fractions_and_time_split(grid, capsys):
     t = bench.time_split(run)  # elapsed 10, 20, 30 s; no recorded parts
     assert t["total"] == pytest.approx(10.0) and t["other"] == pytest.approx(10.0)
     assert t["train_s"] == 0.0
-    code = bench.main(["--scenes", "0", "1", "--distance-budget", "24", "--out", str(grid),
-                       "--no-run"])
+    # Found 0 below 6 m, 1 from 6 m, 3 at 12 m: the mean over [0, 12] m of 8 objects.
+    assert bench.auc_first_half(run, 24.0) == pytest.approx((50 * 1 + 3) / 101 / 8)
+    assert bench.distance_to_fraction(run, 0.5) == 18.0  # 4 of 8: first reached at 18 m
+    assert bench.distance_to_fraction(run, 0.8) == math.inf  # 7 of 8: never
+    code = bench.main(["--scenes", "0", "1", "--seeds", "0", "--distance-budget", "24",
+                       "--out", str(grid), "--no-run", "--no-oracle"])
     out = capsys.readouterr().out
     assert code == 0
-    assert "| 0 | frequency | 0 | 1 | 3 | 5 | 8 | 18.0 | 3 |" in out
-    assert "| 1 | pi | 0 | 3 | 5 | 5 | 10 |" in out  # 6 m: the 4 m row
-    assert (grid / "bench.json").exists()
+    assert "| 0 | frequency | 0 | 24.0 | 1 | 3 | 5 | 8 | 0.066 |" in out
+    assert "| 1 | pi | 0 | 24.0 | 3 | 5 | 5 | 10 |" in out  # 6 m: the 4 m row
+    assert "PI AUC½ / frontier AUC½ = " in out and "| pi | 2 |" in out
+    assert (grid / "bench.json").exists() and (grid / "bench_explore.png").exists()
