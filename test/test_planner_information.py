@@ -85,7 +85,7 @@ def test_from_render_info_structured_array():
 
 
 def test_planner_prefers_views_into_disagreement():
-    cfg = PlannerConfig(n_candidates=8, n_views=10, seed=3)
+    cfg = PlannerConfig(n_candidates=8, n_views=10, seed=3, distance_discount=0.0)
     planner = PIPlanner(cfg)
     fake = FakeEnsemble(spread=2.0)
     rec = planner.plan(_room(), np.array([-1.5, 0.0, 1.5]), 0.0, fake)
@@ -241,3 +241,53 @@ class LearningEnsemble(FloorEnsemble):
         floor_only = FloorEnsemble(0.0, self.floor)(T)
         marg = np.where(seen[:, None], floor_only.marginal, ent.marginal)
         return ViewEntropies(marg, ent.conditional)
+
+
+def test_distance_discount_trades_information_for_metres():
+    start = np.array([-2.0, 0.0, 1.5])
+    cfg = PlannerConfig(n_candidates=6, n_views=5, seed=2, reference_views=0,
+                        distance_discount=0.0)
+    plain = PIPlanner(cfg)
+    proposal = plain.propose(_room(), start, 0.0)
+    lengths = np.array([c.length for c in proposal.candidates])
+    assert (lengths > 0).all() and len(set(np.round(lengths, 3))) > 1
+    # Information equal for every candidate: without a discount the first wins (argmax),
+    # with one the shortest path does.
+    n = len(proposal.candidates) * 5
+    flat = ViewEntropies(np.full((n, 4), 2.0), np.full((n, 4), 1.0))
+    rec = plain.choose(proposal, flat)
+    np.testing.assert_allclose(rec.totals, 7.0)
+    discounting = PIPlanner(dataclasses.replace(cfg, distance_discount=0.2))
+    rec2 = discounting.choose(proposal, flat)
+    assert rec2.chosen == int(np.argmin(lengths))
+    np.testing.assert_allclose(rec2.totals, 7.0 * np.exp(-0.2 * lengths))
+    assert rec2.best_pi == pytest.approx(7.0)  # termination sees the undiscounted best
+
+
+def test_mixed_goals_reach_for_unknown_space_and_avoid_earlier_goals():
+    data = np.zeros((30, 30), dtype=np.int8)
+    data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = 100
+    data[:, 20:] = -1  # x > 1.0 m unknown
+    grid = GridMap(data, 0.2, np.array([-3.0, -3.0, 1.5]))
+    start = np.array([-2.0, 0.0, 1.5])
+    near_unknown = []
+    for mode in ("uniform", "mixed"):
+        cfg = PlannerConfig(n_candidates=8, n_views=3, seed=4, goal_sampling=mode,
+                            boundary_fraction=0.5, boundary_distance=0.6)
+        prop = PIPlanner(cfg).propose(grid, start, 0.0)
+        x = np.array([c.goal[0] for c in prop.candidates])
+        near_unknown.append(int(np.sum(x >= 0.4)))
+    # Cells within 0.6 m of the unknown half are the columns centred at x = 0.5, 0.7, 0.9 m:
+    # half the mixed sample is drawn there, a sixth of the uniform one on average.
+    assert near_unknown[1] >= 4 and near_unknown[1] > near_unknown[0]
+    # Earlier goals are not drawn again while others are left.
+    cfg = PlannerConfig(n_candidates=4, n_views=3, seed=0, goal_sampling="mixed",
+                        revisit_radius=1.0)
+    planner = PIPlanner(cfg)
+    planner.chosen_goals = [np.array([0.0, 0.0, 1.5])]
+    for _ in range(5):
+        prop = planner.propose(_room(), start, 0.0)
+        for c in prop.candidates:
+            assert np.linalg.norm(c.goal[:2]) > 1.0
+    with pytest.raises(PlannerError, match="goal_sampling"):
+        PlannerConfig(goal_sampling="frontier")

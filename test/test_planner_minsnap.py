@@ -1,10 +1,15 @@
+import json
 import math
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
+import osqp
 import pytest
 import scipy.linalg
+import scipy.sparse as sp
 
 from ap_planner.config import MinSnapConfig, QuadrotorParams, TimingConfig
 from ap_planner.errors import PlannerError
@@ -13,7 +18,9 @@ from ap_planner.minsnap import (
     END_DERIVATIVES,
     N_COEF,
     build_qp,
+    constraint_residuals,
     derivative_row,
+    solve_kkt,
     solve_min_snap,
 )
 from ap_planner.planner import TrajectoryBuilder
@@ -77,7 +84,7 @@ def test_min_snap_cost_is_kkt_optimal():
     yaw_wp = np.linspace(0.0, 2 * math.pi, 6)
     qp = build_qp(wp, times, yaw_wp, times)
     traj = solve_min_snap(wp, times, yaw_wp, times)
-    x_osqp = np.concatenate(
+    x_sol = np.concatenate(
         [traj.position.coeffs[:, :, d].ravel() for d in range(3)] + [traj.yaw.coeffs.ravel()]
     )
     P = qp.P.toarray()
@@ -88,15 +95,15 @@ def test_min_snap_cost_is_kkt_optimal():
     x_kkt = sol[:n]
     np.testing.assert_allclose(A @ x_kkt, qp.b, atol=1e-8)
     cost = lambda x: float(x @ P @ x)  # noqa: E731
-    assert cost(x_osqp) <= cost(x_kkt) * (1 + 1e-7) + 1e-12
-    np.testing.assert_allclose(x_osqp, x_kkt, atol=1e-5 * max(1.0, np.abs(x_kkt).max()))
+    assert cost(x_sol) <= cost(x_kkt) * (1 + 1e-7) + 1e-12
+    np.testing.assert_allclose(x_sol, x_kkt, atol=1e-5 * max(1.0, np.abs(x_kkt).max()))
     # Any other feasible polynomial of the same degree costs more.
     null = scipy.linalg.null_space(A)
     rng = np.random.default_rng(0)
     for _ in range(20):
-        other = x_osqp + null @ rng.normal(scale=0.1, size=null.shape[1])
+        other = x_sol + null @ rng.normal(scale=0.1, size=null.shape[1])
         np.testing.assert_allclose(A @ other, qp.b, atol=1e-8)
-        assert cost(other) > cost(x_osqp)
+        assert cost(other) > cost(x_sol)
     # The reported cost is the physical integral of squared snap (+ yaw 4th derivative).
     t = np.linspace(0, traj.duration, 40001)
     st = traj.sample(t)
@@ -132,15 +139,205 @@ def test_bad_input_raises_planner_error():
         solve_min_snap(wp, [1.0, -1.0], [0, 1, 2], [1.0, 1.0])
     with pytest.raises(PlannerError):
         solve_min_snap(wp, [1.0], [0, 1, 2], [1.0, 1.0])
-    # An impossible accuracy demand is reported, never a None.
-    with pytest.raises(PlannerError, match="not accurate"):
-        solve_min_snap(
-            wp,
-            [1.0, 1.0],
-            [0, 1, 2],
-            [1.0, 1.0],
-            MinSnapConfig(eps=(1e-3,), max_iter=1, polish=False, constraint_tol=1e-15),
-        )
+    with pytest.raises(PlannerError, match="finite"):
+        solve_min_snap(np.where(wp == wp[1, 0], np.nan, wp), [1.0, 1.0], [0, 1, 2], [1.0, 1.0])
+    with pytest.raises(PlannerError):
+        solve_min_snap(wp, [1.0, 1.0], [0.0], [])
+    with pytest.raises(PlannerError, match="needs the position to hold"):
+        solve_min_snap(None, None, [0, 1, 2], [1.0, 1.0])
+    # An impossible accuracy demand is reported (both methods tried), never a None.
+    impossible = MinSnapConfig(position_tol=1e-300, yaw_tol=1e-300, derivative_tol=1e-300)
+    with pytest.raises(PlannerError, match=r"not accurate.*kkt: largest residual.*osqp eps"):
+        solve_min_snap(wp, [1.0, 1.0], [0, 1, 2], [1.0, 1.0], impossible)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"method": "qp"},
+        {"position_tol": 0.0},
+        {"yaw_tol": -1e-3},
+        {"derivative_tol": math.inf},
+        {"kkt_regularization": -1.0},
+        {"kkt_refine_iter": 1.5},
+        {"eps": ()},
+        {"max_iter": 0},
+    ],
+)
+def test_bad_solver_config_raises_planner_error(kwargs):
+    with pytest.raises(PlannerError, match="MinSnapConfig"):
+        MinSnapConfig(**kwargs)
+
+
+def test_old_equilibrated_tolerance_is_deprecated_not_fatal():
+    with pytest.warns(DeprecationWarning, match="constraint_tol is ignored"):
+        cfg = MinSnapConfig(constraint_tol=1e-8)
+    wp = _waypoints(4, 2)
+    times = segment_times(wp)
+    yaw = ballerina_yaw(times, 0.0)
+    traj = solve_min_snap(wp, times, yaw.waypoints, yaw.times, cfg)
+    np.testing.assert_allclose(traj.sample(traj.position.breaks).position, wp, atol=1e-9)
+
+
+DATA = Path(__file__).parent / "data"
+
+
+def _assert_meets_constraints(traj, wp, yaw_wp, pos_tol=1e-3, yaw_tol=1e-3, der_tol=1e-3):
+    """Waypoints within pos_tol m / yaw_tol rad; derivative jumps and end values within der_tol
+    (m/s^r, rad/s^r), measured on the polynomials themselves."""
+    pos, yw = traj.position, traj.yaw
+    assert np.abs(traj.sample(pos.breaks).position - wp).max() <= pos_tol
+    assert np.abs(yw.evaluate(yw.breaks)[:, 0] - yaw_wp).max() <= yaw_tol
+    for poly, orders in ((pos, (1, 2, 3, 4)), (yw, (1, 2))):
+        n = len(poly.durations)
+        for r in orders:
+            left = np.stack([_derivs_at(poly, i, 1.0, r) for i in range(n - 1)])
+            right = np.stack([_derivs_at(poly, i + 1, 0.0, r) for i in range(n - 1)])
+            assert np.abs(left - right).max() <= der_tol, (r, np.abs(left - right).max())
+        for r in END_DERIVATIVES:
+            assert np.abs(_derivs_at(poly, 0, 0.0, r)).max() <= der_tol
+            assert np.abs(_derivs_at(poly, n - 1, 1.0, r)).max() <= der_tol
+
+
+def test_densified_doorway_path_that_osqp_rejected_now_solves():
+    """Regression: every goal failed with 'min-snap QP solve not accurate (tolerance 1e-08):
+    eps 0.0001: 'solved', residual 2.6e-07; ...' on long densified paths.
+
+    The recorded case (test/data/minsnap_densified_doorways.json, see its description) is a
+    Dijkstra path through eight doorways, shortcut to 29 waypoints and densified twice the
+    way candidate_to_goal does (113 waypoints), with the planner's segment times and
+    ballerina yaw. The OSQP-only solver of commit 2c72a40 raised on it (its message is in the
+    file): OSQP answered 'solved' to 1e-7 on the equilibrated rows, but the acceptance test
+    wanted 1e-8.
+    """
+    case = json.loads((DATA / "minsnap_densified_doorways.json").read_text())
+    wp = np.asarray(case["position_waypoints"])
+    pt = np.asarray(case["position_times"])
+    yw = np.asarray(case["yaw_waypoints"])
+    yt = np.asarray(case["yaw_times"])
+    assert wp.shape == (113, 3) and "not accurate" in case["old_error"]
+    traj = solve_min_snap(wp, pt, yw, yt)
+    _assert_meets_constraints(traj, wp, yw)
+    # Far tighter than the tolerances in fact: the direct KKT solve is exact to round-off.
+    assert np.abs(traj.sample(traj.position.breaks).position - wp).max() < 1e-9
+    # OSQP alone, judged by the physical tolerances, agrees on the optimum (to 1e-4: its
+    # answer misses the constraints by ~1e-4 m/s^r, which the T^-7 cost weights feel).
+    via_osqp = solve_min_snap(wp, pt, yw, yt, MinSnapConfig(method="osqp", fallback=False))
+    _assert_meets_constraints(via_osqp, wp, yw)
+    assert via_osqp.cost == pytest.approx(traj.cost, rel=1e-4)
+    # (Between waypoints OSQP's curve may still stray by a centimetre on the 13 s segments,
+    # whose T^-7 cost weights leave the KKT matrix at condition ~1e13; the direct solve
+    # matches a dense LU of it to 1e-9.)
+
+
+def test_large_densified_problem_solves():
+    """>= 120 waypoints, as three rounds of midpoint insertion make of a 16-waypoint path."""
+    rng = np.random.default_rng(7)
+    wp = np.zeros((16, 3))
+    wp[:, :2] = np.cumsum(rng.uniform(-2.0, 2.0, size=(16, 2)), axis=0)
+    wp[:, 2] = 1.5
+    for _ in range(3):
+        mid = 0.5 * (wp[:-1] + wp[1:])
+        wp = np.insert(wp, np.arange(1, len(wp)), mid, axis=0)
+    assert len(wp) == 121
+    times = segment_times(wp)
+    yaw = ballerina_yaw(times, 0.7)
+    traj = solve_min_snap(wp, times, yaw.waypoints, yaw.times)
+    _assert_meets_constraints(traj, wp, yaw.waypoints)
+    qp = build_qp(wp, times, yaw.waypoints, yaw.times)
+    x = solve_kkt(qp)
+    assert constraint_residuals(qp, x).max() < 1e-8
+    # Through the planner's builder too (limits enforced by uniform time scaling).
+    built = TrajectoryBuilder().build(wp, 0.7)
+    assert np.abs(built.sample(built.position.breaks).position - wp).max() < 1e-3
+
+
+def test_residuals_are_in_physical_units():
+    wp = _waypoints(5, 2)
+    times = np.array([0.05, 0.4, 0.08, 2.0])  # very different durations: big row scalings
+    yaw_wp = np.array([0.0, 0.5, 1.0, 1.5, 2.0])
+    qp = build_qp(wp, times, yaw_wp, times)
+    assert qp.row_order is not None and qp.row_output is not None
+    x = solve_kkt(qp)
+    base = constraint_residuals(qp, x)
+    assert base.max() < 1e-7  # snap rows of the 0.05 s segment: row norm ~1e8
+    # Perturb the s^4 coefficient of x's segment 2 by d: p += d s^4 on that segment.
+    d = 1e-3
+    off, _ = qp.blocks[0]
+    xp = x.copy()
+    xp[off + 2 * N_COEF + 4] += d
+    res = constraint_residuals(qp, xp) - base
+    T = times[2]
+    on_x = qp.row_output == 0
+
+    def row(order, waypoint):
+        (i,) = np.flatnonzero(on_x & (qp.row_order == order) & (qp.row_segment == waypoint))
+        return i
+
+    # At the start of the segment (waypoint 2) only the snap changes: 4! d / T^4 in m/s^4.
+    assert res[row(4, 2)] == pytest.approx(24 * d / T**4, rel=1e-6)
+    # At its end (waypoint 3): position d (m), then 4 d / T, 12 d / T^2, 24 d / T^3, 24 d / T^4.
+    i0 = [i for i in np.flatnonzero(on_x & (qp.row_order == 0) & (qp.row_segment == 3))]
+    assert max(res[i0]) == pytest.approx(d, rel=1e-6)
+    for r, c in ((1, 4), (2, 12), (3, 24), (4, 24)):
+        assert res[row(r, 3)] == pytest.approx(c * d / T**r, rel=1e-6)
+    # The equilibrated rows would have reported something else entirely.
+    i = row(4, 2)
+    assert abs(qp.A[i] @ xp - qp.b[i]) == pytest.approx(res[i] / qp.row_norm[i], rel=1e-6)
+    assert qp.row_norm[i] > 1e5
+    # Everything else is untouched.
+    touched = np.zeros(len(res), bool)
+    touched[[row(4, 2), *i0] + [row(r, 3) for r in (1, 2, 3, 4)]] = True
+    assert np.abs(res[~touched]).max() < 1e-7
+
+
+def test_error_message_reports_physical_residual():
+    wp = _waypoints(4, 3)
+    times = segment_times(wp)
+    yaw = ballerina_yaw(times, 0.2)
+    cfg = MinSnapConfig(method="osqp", fallback=False, eps=(1e-3,), max_iter=1, polish=False)
+    with pytest.raises(PlannerError, match="not accurate") as info:
+        solve_min_snap(wp, times, yaw.waypoints, yaw.times, cfg)
+    msg = str(info.value)
+    m = re.search(r"largest residual ([0-9.e+-]+) (m|rad)(/s(\^\d)?)? \(", msg)
+    assert m, msg
+    # The same OSQP run by hand: the reported number is the worst physical residual.
+    qp = build_qp(wp, times, yaw.waypoints, yaw.times)
+    solver = osqp.OSQP()
+    solver.setup(
+        sp.triu(qp.P, format="csc"),
+        np.zeros(qp.P.shape[0]),
+        qp.A,
+        qp.b,
+        qp.b,
+        verbose=False,
+        eps_abs=1e-3,
+        eps_rel=1e-3,
+        max_iter=1,
+        polishing=False,
+        polish_refine_iter=cfg.polish_refine_iter,
+    )
+    res = constraint_residuals(qp, solver.solve(raise_error=False).x)
+    waypoint = qp.row_order == 0
+    tol = np.where(waypoint, 1e-3, cfg.derivative_tol)
+    assert float(m.group(1)) == pytest.approx(res[np.argmax(res / tol)], rel=1e-2)
+    # With the fallback the direct solve rescues the same bad OSQP settings.
+    ok = MinSnapConfig(method="osqp", eps=(1e-3,), max_iter=1, polish=False)
+    _assert_meets_constraints(
+        solve_min_snap(wp, times, yaw.waypoints, yaw.times, ok), wp, yaw.waypoints
+    )
+
+
+def test_osqp_rescues_a_failed_direct_solve():
+    wp = _waypoints(6, 4)
+    times = segment_times(wp)
+    yaw = ballerina_yaw(times, 0.4)
+    # A huge regularisation without refinement spoils the KKT answer (residuals ~1 m).
+    bad = dict(kkt_regularization=1e-2, kkt_refine_iter=0)
+    with pytest.raises(PlannerError, match=r"not accurate.*kkt: largest residual"):
+        solve_min_snap(wp, times, yaw.waypoints, yaw.times, MinSnapConfig(**bad, fallback=False))
+    traj = solve_min_snap(wp, times, yaw.waypoints, yaw.times, MinSnapConfig(**bad))
+    _assert_meets_constraints(traj, wp, yaw.waypoints)
 
 
 def test_trapezoid_respects_limits():

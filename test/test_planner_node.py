@@ -74,6 +74,7 @@ class FakeMapper:
         from ap_msgs_py.runtime import qos
 
         self.requests = []
+        self.sizes = []
         self.planner_diag = []
         self.steps = 10_000
         occ = node.create_publisher(OccupancyGrid, topics.OCCUPANCY, qos("latched"))
@@ -86,6 +87,7 @@ class FakeMapper:
 
         def on_views(msg):
             self.requests.append(msg.header.stamp)
+            self.sizes.append(len(msg.poses))
             if not reply:
                 return
             T = pose_array_to_matrices(msg)
@@ -133,7 +135,7 @@ def _setup(ros_ctx, **params):
 def test_pi_planner_publishes_valid_trajectory_after_success(ros_ctx):
     from ap_msgs_py.runtime import spin_until
 
-    planner, helper, ex = _setup(ros_ctx, wait_train_steps=50)
+    planner, helper, ex = _setup(ros_ctx, wait_train_steps=50, distance_discount=0.0)
     sim = FakeSim(helper)
     mapper = FakeMapper(helper)
     mapper.steps = 10  # not trained enough yet: the planner must wait
@@ -141,7 +143,9 @@ def test_pi_planner_publishes_valid_trajectory_after_success(ros_ctx):
     mapper.steps = 100
     assert spin_until(ex, lambda: len(sim.trajectories) >= 2, 20.0)
     tid, states = sim.trajectories[0]
-    assert tid > 0 and len(mapper.requests) >= 3  # one render request per candidate
+    # One request per round: every candidate's views (the first round has nothing flown yet
+    # to take reference views from), the second round with the 8 reference views too.
+    assert tid > 0 and mapper.sizes[:2] == [3 * 4, 3 * 4 + 4]
     np.testing.assert_allclose(states.position[0], START, atol=1e-6)
     np.testing.assert_allclose(states.velocity[0], 0.0, atol=1e-9)
     np.testing.assert_allclose(states.velocity[-1], 0.0, atol=1e-6)
@@ -156,6 +160,19 @@ def test_pi_planner_publishes_valid_trajectory_after_success(ros_ctx):
     assert spin_until(ex, lambda: any(d["iteration"] == "2" for d in mapper.planner_diag), 3.0)
     d = mapper.planner_diag[-1]
     assert d["planner"] == "pi" and d["terminated"] == "false" and float(d["best_pi"]) > 0
+
+
+def test_render_round_splits_into_requests_of_views_per_request(ros_ctx):
+    from ap_msgs_py.runtime import spin_until
+
+    planner, helper, ex = _setup(ros_ctx, views_per_request=5, distance_discount=0.0)
+    sim = FakeSim(helper)
+    mapper = FakeMapper(helper)
+    assert spin_until(ex, lambda: len(sim.trajectories) >= 1, 20.0)
+    assert mapper.sizes[:3] == [5, 5, 2]  # 12 candidate views in requests of at most 5
+    rec = planner.pi.history[0]
+    truth = [7.0 * np.maximum(c.views[:, 0, 3] + 3.0, 0.0).mean() for c in rec.candidates]
+    np.testing.assert_allclose(rec.totals, truth, rtol=1e-5)
 
 
 def test_render_timeout_retries_then_falls_back(ros_ctx):

@@ -57,7 +57,8 @@ def test_watchdog_counts_iterations_without_progress():
 
 
 def test_failed_goals_are_not_proposed_again(monkeypatch):
-    cfg = PlannerConfig(n_candidates=3, n_views=3, reference_views=0, seed=1)
+    cfg = PlannerConfig(n_candidates=3, n_views=3, reference_views=0, seed=1,
+                        goal_sampling="uniform")
     pi = PIPlanner(cfg)
     real = planner_mod.candidate_to_goal
     failed: list[np.ndarray] = []

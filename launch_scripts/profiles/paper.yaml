@@ -37,6 +37,10 @@ planner:
   threshold: 0.15
   patience: 5
   reference_views: 0
+  # The paper's candidates: goals uniform over known free space, chosen by information alone.
+  goal_sampling: uniform
+  distance_discount: 0.0
+  views_per_request: 400  # the mapper's max_views: a round is one request, one snapshot
   wait_train_steps: 2000
   initial_train_steps: 4000
   render_timeout_s: 120.0

@@ -26,6 +26,7 @@ mapper:
   publish_period_s: 0.5
   num_threads: 1
 planner:
+  views_per_request: 64  # the mapper's max_views
   dilation_radius: 0.25
   n_candidates: 3
   n_views: 3

@@ -226,7 +226,12 @@ class MapperNode(Node):
             if not np.all(np.isfinite(T)):
                 raise MapperError("non-finite pose")
             w, h = self.cfg.render_width, self.cfg.render_height
-            info = render_information(self.trainer, T, w, h, scale_intrinsics(self.camera, w, h))
+            # One request, one model snapshot: training pauses while its views render, so the
+            # planner compares candidates of a round on the same parameters.
+            with self.trainer.lock:
+                info = render_information(
+                    self.trainer, T, w, h, scale_intrinsics(self.camera, w, h)
+                )
         except (MapperError, ValueError) as err:
             self._drop(f"render request {rid}", str(err), request=True)
             return

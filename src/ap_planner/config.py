@@ -27,6 +27,7 @@ __all__ = [
 ]
 
 PLANNERS = ("pi", "frontier", "frequency")
+GOAL_SAMPLING = ("uniform", "mixed")
 
 
 def _positive(owner: str, **values: float) -> None:
@@ -102,34 +103,90 @@ class TimingConfig:
 
 @dataclass(frozen=True)
 class MinSnapConfig:
-    """The OSQP solve of the minimum-snap QP."""
+    """How the minimum-snap QP is solved and when its answer is accepted.
 
+    The QP has equality constraints only, so its KKT system ``[[P, A^T], [A, 0]]`` gives the
+    answer exactly; a sparse LU of it (``method="kkt"``, the default) is exact up to
+    round-off and 2-4x faster than OSQP from 20 waypoints on (20x at 225 waypoints, where
+    OSQP's answer also missed the old acceptance test; timings in
+    ``ap_planner.minsnap.solve_kkt``). OSQP (``method="osqp"``) stays available, and is the
+    fallback when the first method fails or misses a tolerance (``fallback``).
+
+    An answer is accepted when every constraint holds in physical units: waypoints within
+    ``position_tol`` (m) and ``yaw_tol`` (rad), derivative continuity and rest at both ends
+    within ``derivative_tol`` (m/s^r or rad/s^r for the r-th derivative).
+    """
+
+    method: str = "kkt"
+    """First solver: ``"kkt"`` (sparse LU of the KKT system with iterative refinement) or
+    ``"osqp"`` (ADMM with polishing, the attempts of ``eps``)."""
+    fallback: bool = True
+    """When the first method fails or misses a tolerance, try the other one."""
+    position_tol: float = 1e-3
+    """Largest accepted miss of a position waypoint, m (1 mm: far below the planning grid's
+    cells and the body's collision margin, far above what either solver leaves)."""
+    yaw_tol: float = 1e-3
+    """Largest accepted miss of a yaw waypoint, rad (1 mrad, 0.06 degrees: invisible in a
+    camera view)."""
+    derivative_tol: float = 1e-3
+    """Largest accepted jump of the r-th time derivative at an interior waypoint, or of its
+    value at the rest ends, in m/s^r (yaw: rad/s^r). Through differential flatness a
+    jump of 1e-3 m/s^2 is a thrust step of 1e-4 g, and 1e-3 m/s^3 (m/s^4) a body-rate
+    (angular-acceleration) step of about 1e-4 rad/s (rad/s^2): nothing a controller sees."""
+    kkt_regularization: float = 1e-12
+    """``delta`` of the factorised matrix ``[[P + delta I, A^T], [A, -delta I]]`` (P and A are
+    scaled to entries of order one): keeps the LU from breaking down on a (numerically)
+    singular pivot; iterative refinement against the unregularised system removes its
+    effect on the answer. 0 factorises the exact system."""
+    kkt_refine_iter: int = 5
+    """Most iterative-refinement steps after the KKT solve; it stops once a step no longer
+    halves the KKT residual (round-off is reached after 1-2 steps)."""
     eps: tuple[float, ...] = (1e-4, 1e-3, 1e-6)
     """OSQP ``eps_abs`` = ``eps_rel`` of successive attempts. Every attempt is polished (an
     exact KKT solve on the active set, which for this equality-constrained QP is exact when
-    it succeeds); the first attempt whose constraint residual is within ``constraint_tol`` is
-    kept. Moderate tolerances let ADMM stop early enough for polishing to take over."""
+    it succeeds); the first ``solved`` attempt within the tolerances is kept. Moderate
+    tolerances let ADMM stop early enough for polishing to take over."""
     max_iter: int = 4000
     """OSQP iteration limit per attempt."""
-    constraint_tol: float = 1e-8
-    """Largest accepted constraint residual of the row-equilibrated constraints (each row
-    divided by its largest coefficient; position rows stay in metres or radians); a solve
-    above it raises :class:`PlannerError`."""
     polish: bool = True
     """Run OSQP's solution polishing (an exact KKT solve on the active set)."""
     polish_refine_iter: int = 100
     """Iterative-refinement steps of the polishing solve (OSQP's default 3 leaves residuals
     around 1e-5 on badly conditioned problems; refinement stops early once converged)."""
+    constraint_tol: float | None = None
+    """Deprecated and ignored (a DeprecationWarning says so). It was the largest accepted
+    residual of the row-equilibrated constraints (1e-8): a bound without physical meaning
+    (derivative rows are divided by factors up to ~1e8) that rejected answers accurate to
+    micrometres. Use ``position_tol``, ``yaw_tol`` and ``derivative_tol``."""
 
     def __post_init__(self) -> None:
-        _positive("MinSnapConfig", constraint_tol=self.constraint_tol)
+        _positive(
+            "MinSnapConfig",
+            position_tol=self.position_tol,
+            yaw_tol=self.yaw_tol,
+            derivative_tol=self.derivative_tol,
+        )
+        _non_negative("MinSnapConfig", kkt_regularization=self.kkt_regularization)
+        if self.method not in ("kkt", "osqp"):
+            raise PlannerError(
+                f"MinSnapConfig.method must be 'kkt' or 'osqp', got {self.method!r}"
+            )
+        if self.constraint_tol is not None:
+            import warnings
+
+            _positive("MinSnapConfig", constraint_tol=self.constraint_tol)
+            warnings.warn(
+                "MinSnapConfig.constraint_tol is ignored; the min-snap answer is accepted by "
+                "position_tol (m), yaw_tol (rad) and derivative_tol (per s^r)",
+                DeprecationWarning,
+                stacklevel=3,
+            )
         if not self.eps or not all(isinstance(e, int | float) and e > 0 for e in self.eps):
             raise PlannerError(f"MinSnapConfig.eps must be positive numbers, got {self.eps!r}")
-        if int(self.polish_refine_iter) != self.polish_refine_iter or self.polish_refine_iter < 0:
-            raise PlannerError(
-                f"MinSnapConfig.polish_refine_iter must be an int >= 0, "
-                f"got {self.polish_refine_iter!r}"
-            )
+        for name in ("polish_refine_iter", "kkt_refine_iter"):
+            value = getattr(self, name)
+            if int(value) != value or value < 0:
+                raise PlannerError(f"MinSnapConfig.{name} must be an int >= 0, got {value!r}")
         if int(self.max_iter) != self.max_iter or self.max_iter < 1:
             raise PlannerError(f"MinSnapConfig.max_iter must be an int >= 1, got {self.max_iter}")
 
@@ -220,6 +277,10 @@ class InformationConfig:
     the termination rule tests the best candidate's *excess* information over theirs: the
     ensemble's disagreement on views it has already observed (model mismatch between the
     members) is a floor that no flight can reduce, and the rule should not wait for it."""
+    distance_discount: float = 0.0
+    """Next-best-view cost, 1/m: a candidate is chosen by ``information * exp(-distance_discount
+    * path length)``, so a far goal must be worth its metres (0: information alone, as the
+    paper). Termination tests the undiscounted information."""
 
     def __post_init__(self) -> None:
         if int(self.reference_views) != self.reference_views or self.reference_views < 0:
@@ -233,6 +294,7 @@ class InformationConfig:
             w_semantic=self.w_semantic,
             w_occupancy=self.w_occupancy,
             threshold=self.threshold,
+            distance_discount=self.distance_discount,
         )
         if self.aggregate not in ("mean", "sum"):
             raise PlannerError(
@@ -259,8 +321,34 @@ class SamplingConfig:
     """Flight height, m (z of every waypoint but the start)."""
     min_goal_distance: float = 0.0
     """Goals closer than this to the start (straight line, m) are not sampled."""
+    goal_sampling: str = "mixed"
+    """``uniform``: goals uniformly over the reachable known free cells (the paper).
+    ``mixed``: ``boundary_fraction`` of the goals among the reachable cells within
+    ``boundary_distance`` of unknown space, the rest uniform, both away from earlier goals
+    (``revisit_radius``); the choice among them is still made by predictive information."""
+    boundary_fraction: float = 0.5
+    """Share of the goals drawn near unknown space (``mixed``)."""
+    boundary_distance: float = 0.6
+    """A reachable cell this close to an unknown cell is near unknown space, m (``mixed``)."""
+    revisit_radius: float = 1.0
+    """Goals this close to an earlier chosen goal are drawn only when no other is left, m
+    (``mixed``)."""
 
     def __post_init__(self) -> None:
+        if self.goal_sampling not in GOAL_SAMPLING:
+            raise PlannerError(
+                f"SamplingConfig.goal_sampling must be one of {GOAL_SAMPLING}, "
+                f"got {self.goal_sampling!r}"
+            )
+        if not 0.0 <= self.boundary_fraction <= 1.0:
+            raise PlannerError(
+                f"SamplingConfig.boundary_fraction must lie in [0, 1], got "
+                f"{self.boundary_fraction!r}"
+            )
+        _non_negative(
+            "SamplingConfig", boundary_distance=self.boundary_distance,
+            revisit_radius=self.revisit_radius,
+        )
         for name in ("n_candidates", "n_views"):
             value = getattr(self, name)
             if int(value) != value or value < 1:
@@ -335,6 +423,20 @@ class PlannerConfig:
     """Flight height, m."""
     min_goal_distance: float = 0.0
     """Goals closer than this to the start are not sampled, m."""
+    goal_sampling: str = "mixed"
+    """pi goals: ``uniform`` over reachable known free cells (the paper), or ``mixed``: a
+    ``boundary_fraction`` of them near unknown space, all away from earlier goals."""
+    boundary_fraction: float = 0.5
+    """Share of pi goals drawn within ``boundary_distance`` of unknown space (``mixed``)."""
+    boundary_distance: float = 0.6
+    """Distance to an unknown cell under which a goal counts as near unknown space, m."""
+    revisit_radius: float = 1.0
+    """pi goals this close to an earlier goal are drawn only when no other is left, m."""
+    distance_discount: float = 0.1
+    """pi chooses by information * exp(-distance_discount * path length), 1/m (0: the paper)."""
+    views_per_request: int = 400
+    """Views per render request (at most the mapper's max_views): every candidate and reference
+    view of a round goes in as few requests as fit, each scored on one model snapshot."""
     cruise_speed: float = 0.5
     """Cruise speed, m/s."""
     acceleration: float = 1.0
@@ -397,6 +499,11 @@ class PlannerConfig:
             tick_period_s=self.tick_period_s,
         )
         counts = ("wait_train_steps", "initial_train_steps", "render_retries", "max_iterations")
+        if int(self.views_per_request) != self.views_per_request or self.views_per_request < 1:
+            raise PlannerError(
+                f"PlannerConfig.views_per_request must be an int >= 1, got "
+                f"{self.views_per_request!r}"
+            )
         for name in counts:
             value = getattr(self, name)
             if int(value) != value or value < 0:
@@ -439,6 +546,7 @@ class PlannerConfig:
             threshold=self.threshold,
             patience=self.patience,
             reference_views=self.reference_views,
+            distance_discount=self.distance_discount,
         )
 
     def sampling(self) -> SamplingConfig:
@@ -448,6 +556,10 @@ class PlannerConfig:
             n_views=self.n_views,
             flight_height=self.flight_height,
             min_goal_distance=self.min_goal_distance,
+            goal_sampling=self.goal_sampling,
+            boundary_fraction=self.boundary_fraction,
+            boundary_distance=self.boundary_distance,
+            revisit_radius=self.revisit_radius,
         )
 
     def progress(self) -> ProgressConfig:

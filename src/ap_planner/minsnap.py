@@ -1,4 +1,4 @@
-"""Minimum-snap piecewise polynomials for the flat outputs (x, y, z, yaw), solved with OSQP.
+"""Minimum-snap piecewise polynomials for the flat outputs (x, y, z, yaw).
 
 Each segment ``i`` of each output is a 7th-order polynomial in the normalised time
 ``s = (t - t_i) / T_i`` in [0, 1], ``p_i(s) = sum_k a_ik s^k``. Working in ``s`` keeps every
@@ -17,6 +17,12 @@ One sparse QP holds the four outputs side by side (block-diagonal cost and const
 
 The yaw may have more segments than the position (the goal spin): after the last position
 segment the position holds still at the goal while the yaw keeps turning.
+
+The QP has equality constraints only, so its optimum is the solution of one linear (KKT)
+system, which :func:`solve_min_snap` factorises directly with a sparse LU (see
+:func:`solve_kkt` for why that, not OSQP, is the default). An answer is accepted by its
+constraint residuals in physical units (:func:`constraint_residuals`): metres, radians and
+m/s^r or rad/s^r, against the tolerances of :class:`~ap_planner.config.MinSnapConfig`.
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ import numpy as np
 import numpy.typing as npt
 import osqp
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from .config import MinSnapConfig
 from .errors import PlannerError
@@ -40,8 +47,10 @@ __all__ = [
     "QPProblem",
     "Trajectory",
     "build_qp",
+    "constraint_residuals",
     "derivative_row",
     "snap_cost_matrix",
+    "solve_kkt",
     "solve_min_snap",
 ]
 
@@ -230,6 +239,13 @@ class QPProblem(NamedTuple):
     """Factor each output's true cost was multiplied by in P."""
     row_norm: npt.NDArray[np.float64]
     """(m,) largest physical coefficient of each row (A_physical = diag(row_norm) A)."""
+    row_order: npt.NDArray[np.int64] | None = None
+    """(m,) what each row constrains: 0 a waypoint value (m or rad), r >= 1 the r-th time
+    derivative (a continuity jump or an end value, m/s^r or rad/s^r)."""
+    row_output: npt.NDArray[np.int64] | None = None
+    """(m,) index into ``blocks`` of the output each row belongs to (the last is the yaw)."""
+    row_segment: npt.NDArray[np.int64] | None = None
+    """(m,) the waypoint each row is at (0 .. number of segments)."""
 
 
 def _output_block(
@@ -237,14 +253,24 @@ def _output_block(
     durations: npt.NDArray[np.float64],
     continuity: tuple[int, ...],
 ):
-    """Cost and constraints of one output: (H block, rows, cols, data, b, n_rows)."""
+    """Cost and constraints of one output.
+
+    Returns:
+        (cost weights, rows, cols, data, b, n_rows, row orders, row waypoints).
+    """
     n_seg = len(durations)
     rows: list[npt.NDArray[np.int64]] = []
     cols: list[npt.NDArray[np.int64]] = []
     data: list[npt.NDArray[np.float64]] = []
     rhs: list[npt.NDArray[np.float64]] = []
+    orders: list[npt.NDArray[np.int64]] = []
+    where: list[npt.NDArray[np.int64]] = []
     row = 0
     seg = np.arange(n_seg)
+
+    def label(order: int, waypoints: npt.NDArray[np.int64]) -> None:
+        orders.append(np.full(len(waypoints), order, dtype=np.int64))
+        where.append(np.asarray(waypoints, dtype=np.int64))
 
     def add(seg_idx: npt.NDArray[np.int64], vec: npt.NDArray[np.float64], scale, r0: int):
         # one row per entry of seg_idx, 8 entries each
@@ -256,9 +282,11 @@ def _output_block(
     # Waypoints: start and end of each segment.
     add(seg, _D0[0], np.ones(n_seg), row)
     rhs.append(values[:-1])
+    label(0, seg)
     row += n_seg
     add(seg, _D1[0], np.ones(n_seg), row)
     rhs.append(values[1:])
+    label(0, seg + 1)
     row += n_seg
     # Continuity at interior waypoints, physical derivatives.
     if n_seg > 1:
@@ -268,12 +296,14 @@ def _output_block(
             add(left, _D1[r], durations[left] ** -float(r), row)
             add(right, _D0[r], -(durations[right] ** -float(r)), row)
             rhs.append(np.zeros(n_seg - 1))
+            label(r, right)
             row += n_seg - 1
     # Rest at both ends.
     for r in END_DERIVATIVES:
         add(np.array([0]), _D0[r], np.array([durations[0] ** -float(r)]), row)
         add(np.array([n_seg - 1]), _D1[r], np.array([durations[-1] ** -float(r)]), row + 1)
         rhs.append(np.zeros(2))
+        label(r, np.array([0, n_seg]))
         row += 2
     weights = durations ** (1.0 - 2.0 * COST_ORDER)
     return (
@@ -283,6 +313,8 @@ def _output_block(
         np.concatenate(data),
         np.concatenate(rhs),
         row,
+        np.concatenate(orders),
+        np.concatenate(where),
     )
 
 
@@ -327,13 +359,14 @@ def build_qp(
         if np.any(times <= 0):
             raise PlannerError(f"segment times must be > 0 s, got min {times.min()}")
     p_rows, p_cols, p_data, a_rows, a_cols, a_data, b_parts = [], [], [], [], [], [], []
+    orders, outs, wheres = [], [], []
     blocks, scales = [], []
     col_off = 0
     row_off = 0
     hr, hc = np.nonzero(_H)
     hv = _H[hr, hc]
-    for values, times, continuity in outputs:
-        weights, r, c, d, b, n_rows = _output_block(values, times, continuity)
+    for index, (values, times, continuity) in enumerate(outputs):
+        weights, r, c, d, b, n_rows, order, where = _output_block(values, times, continuity)
         scale = 1.0 / float(weights.max())
         base = col_off + N_COEF * np.arange(len(times))[:, None]
         p_rows.append((base + hr[None, :]).ravel())
@@ -343,6 +376,9 @@ def build_qp(
         a_cols.append(c + col_off)
         a_data.append(d)
         b_parts.append(b)
+        orders.append(order)
+        outs.append(np.full(n_rows, index, dtype=np.int64))
+        wheres.append(where)
         blocks.append((col_off, len(times)))
         scales.append(scale)
         col_off += len(times) * N_COEF
@@ -362,57 +398,237 @@ def build_qp(
         (data / row_norm[rows], (rows, np.concatenate(a_cols))), shape=(row_off, col_off)
     )
     b_all = np.concatenate(b_parts) / row_norm
-    return QPProblem(P, A, b_all, tuple(blocks), tuple(scales), row_norm)
+    return QPProblem(
+        P,
+        A,
+        b_all,
+        tuple(blocks),
+        tuple(scales),
+        row_norm,
+        np.concatenate(orders),
+        np.concatenate(outs),
+        np.concatenate(wheres),
+    )
 
 
-def _solve(solver: osqp.OSQP, qp: QPProblem) -> tuple[npt.NDArray[np.float64], str, float]:
-    result = solver.solve(raise_error=False)
-    x = result.x
-    status = str(result.info.status)
-    if x is None or not np.all(np.isfinite(x)):
-        return np.zeros(qp.A.shape[1]), status, float("inf")
-    residual = float(np.max(np.abs(qp.A @ x - qp.b))) if len(qp.b) else 0.0
-    return np.asarray(x, dtype=np.float64), status, residual
+_POSITION_DERIVATIVES = ("waypoint", "velocity", "acceleration", "jerk", "snap")
+_YAW_DERIVATIVES = ("waypoint", "rate", "acceleration", "jerk")
 
 
-def solve_min_snap(
-    position_waypoints: npt.ArrayLike | None,
-    position_times: npt.ArrayLike | None,
-    yaw_waypoints: npt.ArrayLike,
-    yaw_times: npt.ArrayLike,
-    config: MinSnapConfig | None = None,
-) -> Trajectory:
-    """Minimum-snap trajectory through the waypoints with the given segment times.
+def constraint_residuals(qp: QPProblem, x: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """(m,) constraint residuals of ``x`` in physical units, ``|A_phys x - b_phys|``.
 
-    Args:
-        position_waypoints: (K, 3) m (K >= 2), or None to hold ``yaw``-only motion at
-            ``hold`` (then pass the position to hold as a (1, 3) array instead).
-        position_times: (K - 1,) s.
-        yaw_waypoints: (L,) rad, unwrapped; its first K - 1 segments share the position
-            times, the rest are yaw-only (the goal spin).
-        yaw_times: (L - 1,) s.
-        config: solver settings.
+    The rows of ``qp.A`` are divided by their largest coefficient, so ``A x - b`` of a row
+    that constrains the r-th derivative is in units of that coefficient (up to ~1e8 s^r for
+    the snap of a 0.05 s segment); multiplied back by ``qp.row_norm`` each residual is a
+    waypoint miss (m or rad) or a derivative jump or end value (m/s^r or rad/s^r, see
+    ``qp.row_order``).
+    """
+    x = np.asarray(x, dtype=np.float64)
+    return np.abs(qp.A @ x - qp.b) * qp.row_norm
 
-    Returns:
-        The trajectory.
+
+def _tolerances(qp: QPProblem, config: MinSnapConfig) -> npt.NDArray[np.float64]:
+    """(m,) accepted residual of each row in its physical unit."""
+    tol = np.full(len(qp.b), float(config.derivative_tol))
+    value = qp.row_order == 0
+    yaw = qp.row_output == len(qp.blocks) - 1
+    tol[value & yaw] = float(config.yaw_tol)
+    tol[value & ~yaw] = float(config.position_tol)
+    return tol
+
+
+def _describe_row(qp: QPProblem, i: int) -> tuple[str, str]:
+    """(what row ``i`` constrains, its unit), e.g. ('z jerk jump at waypoint 7', 'm/s^3')."""
+    n_out = len(qp.blocks)
+    out = int(qp.row_output[i])
+    is_yaw = out == n_out - 1
+    name = "yaw" if is_yaw else "xyz"[out]
+    order = int(qp.row_order[i])
+    k = int(qp.row_segment[i])
+    base = "rad" if is_yaw else "m"
+    if order == 0:
+        return f"{name} waypoint {k}", base
+    unit = f"{base}/s" if order == 1 else f"{base}/s^{order}"
+    what = (_YAW_DERIVATIVES if is_yaw else _POSITION_DERIVATIVES)[order]
+    n_seg = qp.blocks[out][1]
+    where = "at the start" if k == 0 else "at the end" if k == n_seg else f"jump at waypoint {k}"
+    return f"{name} {what} {where}", unit
+
+
+def _check(
+    qp: QPProblem, x: npt.NDArray[np.float64], tol: npt.NDArray[np.float64]
+) -> tuple[bool, str]:
+    """Whether every physical residual of ``x`` is within ``tol``, and the worst one in words."""
+    if not np.all(np.isfinite(x)):
+        return False, "non-finite answer"
+    res = constraint_residuals(qp, x)
+    i = int(np.argmax(res / tol))
+    what, unit = _describe_row(qp, i)
+    return bool(res[i] <= tol[i]), f"{res[i]:.3g} {unit} ({what}; tolerance {tol[i]:.3g} {unit})"
+
+
+def _kkt_block_solve(
+    P: sp.csc_matrix,
+    A: sp.csc_matrix,
+    b: npt.NDArray[np.float64],
+    regularization: float,
+    refine_iter: int,
+) -> npt.NDArray[np.float64]:
+    """(n, k) minimisers of one output block for the k right-hand sides ``b`` (m, k)."""
+    n, m = P.shape[0], A.shape[0]
+    P, A = P.tocoo(), A.tocoo()
+    diag = np.arange(n + m)
+    shift = np.concatenate([np.full(n, float(regularization)), np.full(m, -float(regularization))])
+    K_factor = sp.csc_matrix(
+        (
+            np.concatenate([P.data, A.data, A.data, shift]),
+            (
+                np.concatenate([P.row, A.row + n, A.col, diag]),
+                np.concatenate([P.col, A.col, A.row + n, diag]),
+            ),
+        ),
+        shape=(n + m, n + m),
+    )
+    rhs = np.concatenate([np.zeros((n, b.shape[1])), b], axis=0)
+
+    def residual(z: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        # against the exact (unshifted) KKT matrix
+        return rhs - (K_factor @ z - shift[:, None] * z)
+
+    try:
+        lu = spla.splu(K_factor)
+        z = lu.solve(rhs)
+        r = residual(z)
+        norm = float(np.max(np.abs(r)))
+        for _ in range(int(refine_iter)):
+            if not norm > 0:
+                break
+            z_new = z + lu.solve(r)
+            r_new = residual(z_new)
+            norm_new = float(np.max(np.abs(r_new)))
+            if norm_new < norm:
+                z, r = z_new, r_new
+            if not norm_new < 0.5 * norm:  # at round-off (typically after 1-2 steps)
+                break
+            norm = min(norm, norm_new)
+    except (RuntimeError, ValueError) as err:  # SuperLU: "Factor is exactly singular"
+        raise PlannerError(
+            f"sparse LU of the min-snap KKT system ({n} variables, {m} constraints) failed: {err}"
+        ) from err
+    if not np.all(np.isfinite(z)):
+        raise PlannerError(
+            f"sparse LU of the min-snap KKT system ({n} variables, {m} constraints) gave a "
+            "non-finite answer"
+        )
+    return z[:n]
+
+
+def _column_block(M: sp.csc_matrix, c0: int, c1: int, r0: int, r1: int) -> sp.csc_matrix:
+    """Columns c0:c1 of ``M`` as rows r0:r1 (all their entries lie there), without copying."""
+    lo, hi = M.indptr[c0], M.indptr[c1]
+    return sp.csc_matrix(
+        (M.data[lo:hi], M.indices[lo:hi] - r0, M.indptr[c0 : c1 + 1] - lo),
+        shape=(r1 - r0, c1 - c0),
+    )
+
+
+def _output_blocks(qp: QPProblem):
+    """Per output: (column slice, row slice, P block, A block); P and A are block-diagonal."""
+    n, m = qp.P.shape[0], qp.A.shape[0]
+    if qp.row_output is None:  # a hand-made QPProblem: one block
+        return [(slice(0, n), slice(0, m), qp.P.tocsc(), qp.A.tocsc())]
+    P, A = qp.P.tocsc(), qp.A.tocsc()
+    bounds = np.flatnonzero(np.diff(qp.row_output)) + 1
+    row_starts = np.concatenate([[0], bounds])
+    row_ends = np.concatenate([bounds, [m]])
+    out = []
+    for (off, n_seg), r0, r1 in zip(qp.blocks, row_starts, row_ends, strict=True):
+        c1 = off + n_seg * N_COEF
+        out.append(
+            (
+                slice(off, c1),
+                slice(int(r0), int(r1)),
+                _column_block(P, off, c1, off, c1),
+                _column_block(A, off, c1, int(r0), int(r1)),
+            )
+        )
+    return out
+
+
+def _same_block(a, b) -> bool:
+    """Whether two (P, A) blocks from :func:`_output_blocks` hold the same entries."""
+    return all(
+        u.shape == v.shape
+        and np.array_equal(u.indptr, v.indptr)
+        and np.array_equal(u.indices, v.indices)
+        and np.array_equal(u.data, v.data)
+        for u, v in ((a[2], b[2]), (a[3], b[3]))
+    )
+
+
+def solve_kkt(
+    qp: QPProblem, regularization: float = 1e-12, refine_iter: int = 5
+) -> npt.NDArray[np.float64]:
+    """Exact minimiser of ``1/2 x P x  s.t.  A x = b`` from sparse LUs of its KKT system.
+
+    Solves ``[[P, A^T], [A, 0]] [x; y] = [0; b]``, factorising it with ``delta`` =
+    ``regularization`` added on the diagonal (+ on P, - on the constraint block) and removing
+    that perturbation by iterative refinement against the exact matrix. The outputs are
+    independent (block-diagonal P and A), so each output's block is solved on its own, and
+    x, y and z, which share their matrices, share one factorisation (three right-hand sides).
+
+    Why this and not OSQP is the default (``MinSnapConfig.method``): with equality
+    constraints only, the QP *is* this linear system, so one factorisation gives the answer to
+    round-off (constraint residuals ~1e-12 in physical units), while OSQP's ADMM plus
+    polishing (itself a regularised KKT solve with refinement) is an iterative detour whose
+    accuracy degrades with the spread of segment durations (the cost weights go as T^-7).
+    Measured for the whole ``solve_min_snap`` (2 shared CPU cores, OSQP 1.1.3, scipy 1.17,
+    planner-like paths with ballerina yaw; direct vs the former OSQP-only solve): 3 waypoints
+    1.7 vs 1.7 ms, 20 waypoints 2.5 vs 5 ms, 100-150 waypoints 6-17 vs 30-70 ms; densified
+    doorway paths of 113 and 225 waypoints 6-16 and 24 ms vs 145-200 and 445 ms, where
+    OSQP's answer was then rejected anyway (its KKT matrix has condition ~1e13 there, and
+    its curve can stray ~1 cm from the optimum on long segments). The KKT matrix is
+    nonsingular: A has full row rank (Hermite-type conditions on each segment) and P is
+    positive definite on its null space (a feasible polynomial with zero snap everywhere
+    and zero waypoints is zero).
 
     Raises:
-        PlannerError: bad input, OSQP did not report ``solved``, or a constraint residual
-            is above ``config.constraint_tol``.
+        PlannerError: a factorisation failed (a singular system) or the answer is not
+            finite.
     """
-    config = config or MinSnapConfig()
-    hold = None
-    if position_waypoints is not None:
-        wp = np.asarray(position_waypoints, dtype=np.float64)
-        if wp.ndim == 2 and len(wp) == 1:
-            hold = wp[0].copy()
-            position_waypoints = None
-    qp = build_qp(position_waypoints, position_times, yaw_waypoints, yaw_times)
+    groups: list[list] = []
+    for block in _output_blocks(qp):
+        if groups and _same_block(groups[-1][0], block):
+            groups[-1].append(block)  # x, y, z: one factorisation, several right-hand sides
+        else:
+            groups.append([block])
+    x = np.empty(qp.P.shape[0])
+    for group in groups:
+        _, _, Pb, Ab = group[0]
+        b = np.stack([qp.b[rows] for _, rows, _, _ in group], axis=1)
+        z = _kkt_block_solve(Pb, Ab, b, regularization, refine_iter)
+        for k, (cols, _, _, _) in enumerate(group):
+            x[cols] = z[:, k]
+    return x
+
+
+def _attempts(method: str, qp: QPProblem, config: MinSnapConfig):
+    """Yield ``(label, x or None, problem)`` for each try of ``method``.
+
+    ``problem`` is '' when the solver itself reports success (the caller checks residuals).
+    """
+    if method == "kkt":
+        try:
+            yield "kkt", solve_kkt(qp, config.kkt_regularization, config.kkt_refine_iter), ""
+        except PlannerError as err:
+            yield "kkt", None, str(err)
+        return
     P = sp.triu(qp.P, format="csc")
     q = np.zeros(qp.P.shape[0])
-    attempts = []
-    try:
-        for eps in config.eps:
+    for eps in config.eps:
+        label = f"osqp eps {eps:g}"
+        try:
             solver = osqp.OSQP()
             solver.setup(
                 P,
@@ -427,18 +643,85 @@ def solve_min_snap(
                 polishing=bool(config.polish),
                 polish_refine_iter=int(config.polish_refine_iter),
             )
-            x, status, residual = _solve(solver, qp)
-            attempts.append(f"eps {eps:g}: {status!r}, residual {residual:.3g}")
-            if status == "solved" and residual <= config.constraint_tol:
+            result = solver.solve(raise_error=False)
+        except (ValueError, RuntimeError, osqp.OSQPException) as err:
+            yield label, None, f"OSQP failed: {err}"
+            continue
+        status = str(result.info.status)
+        x = result.x
+        if x is None or not np.all(np.isfinite(x)):
+            yield label, None, f"status {status!r}, no finite answer"
+            continue
+        yield label, np.asarray(x, dtype=np.float64), "" if status == "solved" else repr(status)
+
+
+def solve_min_snap(
+    position_waypoints: npt.ArrayLike | None,
+    position_times: npt.ArrayLike | None,
+    yaw_waypoints: npt.ArrayLike,
+    yaw_times: npt.ArrayLike,
+    config: MinSnapConfig | None = None,
+) -> Trajectory:
+    """Minimum-snap trajectory through the waypoints with the given segment times.
+
+    The QP is solved with ``config.method`` (default: the direct KKT solve, see
+    :func:`solve_kkt`), then, if that fails or misses a tolerance and ``config.fallback``,
+    with the other method (OSQP: each of ``config.eps`` in turn). The first answer whose
+    constraint residuals (:func:`constraint_residuals`, physical units) are all within
+    ``config.position_tol`` (m), ``config.yaw_tol`` (rad) and ``config.derivative_tol``
+    (m/s^r, rad/s^r) is used.
+
+    Args:
+        position_waypoints: (K, 3) m (K >= 2), or None to hold ``yaw``-only motion at
+            ``hold`` (then pass the position to hold as a (1, 3) array instead).
+        position_times: (K - 1,) s.
+        yaw_waypoints: (L,) rad, unwrapped; its first K - 1 segments share the position
+            times, the rest are yaw-only (the goal spin).
+        yaw_times: (L - 1,) s.
+        config: solver settings.
+
+    Returns:
+        The trajectory.
+
+    Raises:
+        PlannerError: bad input, or no method gave an answer within the tolerances (the
+            message lists each attempt with its worst physical residual).
+    """
+    config = config or MinSnapConfig()
+    hold = None
+    if position_waypoints is not None:
+        wp = np.asarray(position_waypoints, dtype=np.float64)
+        if wp.ndim == 2 and len(wp) == 1:
+            hold = wp[0].copy()
+            position_waypoints = None
+    qp = build_qp(position_waypoints, position_times, yaw_waypoints, yaw_times)
+    tol = _tolerances(qp, config)
+    methods = [config.method]
+    if config.fallback:
+        methods.append("osqp" if config.method == "kkt" else "kkt")
+    report: list[str] = []
+    x = None
+    for method in methods:
+        for label, candidate, problem in _attempts(method, qp, config):
+            if candidate is None:
+                report.append(f"{label}: {problem}")
+                continue
+            ok, worst = _check(qp, candidate, tol)
+            report.append(f"{label}: {problem + ', ' if problem else ''}largest residual {worst}")
+            if ok and not problem:
+                x = candidate
                 break
-    except (ValueError, RuntimeError, osqp.OSQPException) as err:
+        if x is not None:
+            break
+    if x is None:
+        segments = f"{qp.blocks[-1][1]} yaw segments"
+        if len(qp.blocks) > 1:
+            segments = f"{qp.blocks[0][1]} position and {segments}"
         raise PlannerError(
-            f"OSQP failed on the min-snap QP ({qp.A.shape[1]} vars): {err}"
-        ) from err
-    if status != "solved" or residual > config.constraint_tol:
-        raise PlannerError(
-            f"min-snap QP solve not accurate (tolerance {config.constraint_tol:.3g}): "
-            f"{'; '.join(attempts)}; check the waypoints and segment times"
+            f"min-snap QP solve not accurate ({segments}, {qp.A.shape[1]} variables; "
+            f"tolerances {config.position_tol:.3g} m, {config.yaw_tol:.3g} rad, "
+            f"{config.derivative_tol:.3g} per s^r): {'; '.join(report)}; "
+            "check the waypoints and segment times"
         )
     pieces = []
     cost = 0.0

@@ -4,9 +4,10 @@ A timer drives a small state machine; callbacks only translate messages and reco
 
 ``waiting`` (for the last trajectory's terminal status, the odometry, the occupancy slice
 and, if ``wait_train_steps`` > 0, a mapper diagnostics message received after that status
-with ``steps_since_last_frame >= wait_train_steps``) -> ``rendering`` (pi only: one
-``/mapper/render/views`` request per candidate, then one for the already-flown reference
-views; header.stamp = request id, matched against
+with ``steps_since_last_frame >= wait_train_steps``) -> ``rendering`` (pi only: every
+candidate's views, then the already-flown reference views, in ``/mapper/render/views``
+requests of at most ``views_per_request`` poses — one request when they fit, so the whole
+round is scored on one model snapshot; header.stamp = request id, matched against
 ``/mapper/render/info``; a reply not within ``render_timeout_s`` is re-sent
 ``render_retries`` times, then the iteration falls back) -> publish -> ``waiting`` ...
 -> ``terminated`` (diagnostics say so; no more trajectories).
@@ -104,8 +105,9 @@ class PlannerNode(Node):
         self.aborted = 0
         self.terminated = False
         self._last_id = 0
-        # Rendering state (pi).
+        # Rendering state (pi): the round's views and the replies to its requests so far.
         self.proposal: CandidateSet | None = None
+        self.round_views = np.zeros((0, 4, 4))
         self.scored: list[ViewEntropies] = []
         self.request_id = 0
         self.request_deadline_ns = 0
@@ -240,14 +242,21 @@ class PlannerNode(Node):
             self._error(f"could not integrate depth image: {err}")
 
     def _pending_views(self) -> np.ndarray:
-        """Views of the next render request: candidate by candidate, then the reference."""
+        """Views of the next render request: the next ``views_per_request`` of the round."""
+        n = self.config.views_per_request
         k = len(self.scored)
-        if k < len(self.proposal.candidates):
-            return self.proposal.candidates[k].views
-        return self.proposal.reference
+        return self.round_views[k * n:(k + 1) * n]
 
     def _requests_needed(self) -> int:
-        return len(self.proposal.candidates) + (1 if len(self.proposal.reference) else 0)
+        n = self.config.views_per_request
+        return -(-len(self.round_views) // n)
+
+    def _received(self) -> ViewEntropies:
+        """The entropies of every view replied to so far, in round order."""
+        return ViewEntropies(
+            np.concatenate([e.marginal for e in self.scored]),
+            np.concatenate([e.conditional for e in self.scored]),
+        )
 
     def _on_render_info(self, msg: PointCloud2) -> None:
         if self.state != "rendering" or stamp_to_ns(msg.header.stamp) != self.request_id:
@@ -269,17 +278,18 @@ class PlannerNode(Node):
             self._request(new=True)
 
     def _choose_scored(self) -> None:
-        """Choose from the candidates' replies (and the reference reply when it came)."""
-        n = len(self.proposal.candidates)
+        """Choose from the candidates' replies (and the reference views' when they came)."""
+        n_cand = sum(len(c.views) for c in self.proposal.candidates)
         t_choose = time.monotonic()
+        got = self._received()
+        reference = None
+        if len(got.marginal) > n_cand:
+            reference = ViewEntropies(got.marginal[n_cand:], got.conditional[n_cand:])
         try:
             rec = self.pi.choose(
                 self.proposal,
-                ViewEntropies(
-                    np.concatenate([e.marginal for e in self.scored[:n]]),
-                    np.concatenate([e.conditional for e in self.scored[:n]]),
-                ),
-                self.scored[n] if len(self.scored) > n else None,
+                ViewEntropies(got.marginal[:n_cand], got.conditional[:n_cand]),
+                reference,
             )
         except PlannerError as err:
             self._error(f"scoring failed: {err}")
@@ -301,7 +311,9 @@ class PlannerNode(Node):
                         f"{self.config.render_retries}"
                     )
                     self._request(new=False)
-                elif len(self.scored) >= len(self.proposal.candidates):
+                elif self.scored and len(self._received().marginal) >= sum(
+                    len(c.views) for c in self.proposal.candidates
+                ):
                     self.get_logger().warning(
                         "no reply for the reference views; the termination count is left as it "
                         "was"
@@ -311,13 +323,27 @@ class PlannerNode(Node):
                     self.fallbacks += 1
                     rec = self.pi.fallback(
                         self.proposal,
-                        self.scored,
+                        self._complete_candidates(),
                         f"no render reply after {self.config.render_retries + 1} tries",
                     )
                     self._finish(rec)
             return
         if self._ready():
             self._plan()
+
+    def _complete_candidates(self) -> list[ViewEntropies]:
+        """Per-candidate entropies of the leading candidates whose every view was replied."""
+        if not self.scored:
+            return []
+        got = self._received()
+        out, start = [], 0
+        for cand in self.proposal.candidates:
+            end = start + len(cand.views)
+            if end > len(got.marginal):
+                break
+            out.append(ViewEntropies(got.marginal[start:end], got.conditional[start:end]))
+            start = end
+        return out
 
     def _ready(self) -> bool:
         if not self.sim_done or self.body is None:
@@ -351,6 +377,7 @@ class PlannerNode(Node):
                     self._finish(self.pi.spin_record(proposal))
                     return
                 self.proposal = proposal
+                self.round_views = np.concatenate([proposal.all_views(), proposal.reference])
                 self.scored = []
                 self.state = "rendering"
                 self._request(new=True)

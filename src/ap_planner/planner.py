@@ -1,12 +1,14 @@
 """One predictive-information planning iteration, as small pure pieces.
 
-``propose`` samples N goals uniformly over the known free cells reachable from the body,
+``propose`` samples N goals over the known free cells reachable from the body (uniformly,
+as the paper, or ``mixed``: part of them near unknown space, all away from earlier goals),
 plans a path to each (Dijkstra + shortcut), allocates time (trapezoid), solves the min-snap
 trajectory with the ballerina yaw, and samples M camera poses along it (goal spin included).
 The entropies of those views come from outside (the ROS node asks the mapper; tests pass a
-fake): ``choose`` scores and picks, ``plan`` does both with a synchronous
-:class:`EntropySource`. Without any reachable goal the proposal is a spin in place, flagged
-with a warning, never an exception.
+fake): ``choose`` scores (information, optionally discounted by the path length) and picks,
+``plan`` does both with a synchronous :class:`EntropySource`. Without any reachable goal the
+proposal is a spin in place, flagged with a warning, never an exception; a planner that makes
+no progress ends as stuck (:mod:`ap_planner.progress`).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
+from scipy import ndimage
 
 from .config import (
     GridConfig,
@@ -138,7 +141,7 @@ class TrajectoryBuilder:
     yaw: YawConfig = field(default_factory=YawConfig)
     """Ballerina yaw."""
     solver: MinSnapConfig = field(default_factory=MinSnapConfig)
-    """OSQP settings."""
+    """Min-snap solver settings (direct KKT solve, OSQP fallback, physical tolerances)."""
 
     def build(self, waypoints: npt.ArrayLike, yaw0: float) -> Trajectory:
         """Trajectory through (L, 3) waypoints (L = 1: spin in place) starting at yaw0 (rad).
@@ -202,6 +205,11 @@ class Candidate:
     views: npt.NDArray[np.float64]
     """(M, 4, 4) T_world_cam of the views."""
 
+    @property
+    def length(self) -> float:
+        """Length of the waypoint path, m (0 for a spin in place)."""
+        return float(np.linalg.norm(np.diff(self.waypoints, axis=0), axis=1).sum())
+
 
 @dataclass(frozen=True)
 class CandidateSet:
@@ -241,12 +249,14 @@ class IterationRecord:
     """(N, 4) aggregated predictive information per modality (rgb, depth, semantic,
     occupancy), nats; nan where not scored (baselines, unscored fallback candidates)."""
     totals: npt.NDArray[np.float64]
-    """(N,) the planner's score per candidate (pi: weighted information; frontier: minus the
-    path length; frequency: the goal's probability); nan where not scored."""
+    """(N,) the planner's score per candidate (pi: weighted information, discounted by the
+    path length when ``distance_discount`` > 0; frontier: minus the path length; frequency:
+    the goal's probability); nan where not scored."""
     chosen: int
-    """Index of the chosen candidate."""
+    """Index of the chosen candidate (pi: the highest ``totals``)."""
     best_pi: float
-    """``totals[chosen]`` for pi (nan for the baselines and unscored fallbacks)."""
+    """pi: the largest undiscounted weighted information among the candidates, what the
+    termination rule tests (nan for the baselines and unscored fallbacks)."""
     low_count: int
     """Consecutive low iterations after this one."""
     terminated: bool
@@ -420,6 +430,8 @@ class PIPlanner:
         self.history: list[IterationRecord] = []
         self.flown_views: list[npt.NDArray[np.float64]] = []
         """Views of the trajectories chosen so far (each (M, 4, 4)): observed by now."""
+        self.chosen_goals: list[npt.NDArray[np.float64]] = []
+        """(3,) goals of the trajectories chosen so far, m."""
 
     def reference_views(self) -> npt.NDArray[np.float64]:
         """(R, 4, 4) up to ``reference_views`` views drawn from the flown trajectories."""
@@ -459,7 +471,7 @@ class PIPlanner:
                 start, yaw0, "no known free cell reachable from the body (or all failed recently)"
             )
         # Failed goals are replaced by others: up to 2 N tries, every goal once when stalled.
-        order = self.rng.permutation(len(cells))
+        order = self._goal_order(grid, cells)
         if not self.guard.stalled:
             order = order[: 2 * n]
         candidates, errors = [], []
@@ -489,6 +501,34 @@ class PIPlanner:
             self.reference_views(),
         )
 
+    def _goal_order(self, grid: PlanningGrid, cells: npt.NDArray[np.int64]) -> np.ndarray:
+        """Indices into (G, 2) ``cells`` in the order goals are tried (first N are the sample).
+
+        ``uniform``: a random permutation. ``mixed``: first ``boundary_fraction * N`` cells
+        near unknown space, then the others, each in random order, with cells near earlier
+        goals last; every cell appears once (the tail serves retries and stalls).
+        """
+        perm = self.rng.permutation(len(cells))
+        s = self.sampling
+        if s.goal_sampling == "uniform":
+            return perm
+        xy = grid.cell_to_world(cells[perm])
+        fresh = np.ones(len(perm), dtype=bool)
+        if self.chosen_goals and s.revisit_radius > 0:
+            past = np.asarray(self.chosen_goals)[:, :2]
+            d2 = ((xy[:, None, :] - past[None, :, :]) ** 2).sum(-1).min(axis=1)
+            fresh = d2 > s.revisit_radius**2
+        near = np.zeros(len(perm), dtype=bool)
+        if grid.unknown.any():
+            to_unknown = ndimage.distance_transform_edt(~grid.unknown) * grid.resolution
+            near = to_unknown[cells[perm, 0], cells[perm, 1]] <= s.boundary_distance
+        n_boundary = int(round(s.boundary_fraction * s.n_candidates))
+        boundary = np.flatnonzero(near & fresh)[:n_boundary]
+        rest = np.setdiff1d(np.flatnonzero(fresh), boundary, assume_unique=True)
+        rest = rest[np.argsort(self.rng.random(len(rest)))]
+        stale = np.flatnonzero(~fresh)
+        return perm[np.concatenate([boundary, rest, stale]).astype(np.int64)]
+
     def choose(
         self,
         proposal: CandidateSet,
@@ -508,6 +548,7 @@ class PIPlanner:
         """
         scores = score_candidates(entropies, len(proposal.candidates), self.information)
         best = float(scores.total[scores.best])
+        totals, chosen = self._discounted(proposal, scores.total)
         ref = math.nan
         if reference is not None and len(reference.marginal) > 0:
             ref = score_views(reference, self.information)
@@ -520,14 +561,24 @@ class PIPlanner:
         return self._record(
             proposal,
             scores.per_modality,
-            scores.total,
-            scores.best,
+            totals,
+            chosen,
             best,
             proposal.warning,
             fallback=False,
             terminated=terminated,
             reference_pi=ref,
         )
+
+    def _discounted(
+        self, proposal: CandidateSet, total: npt.NDArray[np.float64]
+    ) -> tuple[npt.NDArray[np.float64], int]:
+        """(N,) information times ``exp(-distance_discount * path length)`` and its argmax."""
+        lam = self.information.distance_discount
+        if lam > 0:
+            lengths = np.array([c.length for c in proposal.candidates[: len(total)]])
+            total = total * np.exp(-lam * lengths)
+        return total, int(np.argmax(total))
 
     def fallback(
         self, proposal: CandidateSet, partial: Sequence[ViewEntropies], reason: str
@@ -549,8 +600,7 @@ class PIPlanner:
             )
             sc = score_candidates(ent, k, self.information)
             per_mod[:k] = sc.per_modality
-            totals[:k] = sc.total
-            chosen = sc.best
+            totals[:k], chosen = self._discounted(proposal, sc.total)
             best = float(sc.total[sc.best])
             why = f"{reason}; chose the best of {k} scored candidate(s)"
         else:
@@ -602,6 +652,7 @@ class PIPlanner:
         self.iteration += 1
         if not proposal.spin_only:
             self.flown_views.append(proposal.candidates[chosen].views)
+            self.chosen_goals.append(proposal.candidates[chosen].goal)
         self.guard.handed_out(None if proposal.spin_only else proposal.candidates[chosen].goal)
         stop = ""
         if terminated:
