@@ -175,6 +175,25 @@ def test_render_round_splits_into_requests_of_views_per_request(ros_ctx):
     np.testing.assert_allclose(rec.totals, truth, rtol=1e-5)
 
 
+def test_missing_trajectory_status_times_out_and_plans_again(ros_ctx):
+    from ap_msgs_py.runtime import spin_until
+
+    fast = {"cruise_speed": 3.0, "acceleration": 6.0, "deceleration": 6.0, "yaw_rate": 6.0,
+            "yaw_acceleration": 30.0, "status_timeout_s": 0.3}
+    planner, helper, ex = _setup(ros_ctx, **fast)
+    sim = FakeSim(helper, auto_succeed=False)  # the vehicle never reports the trajectory
+    FakeMapper(helper)
+    assert spin_until(ex, lambda: len(sim.trajectories) >= 1, 15.0)
+    first = planner.pi.history[0]
+    duration = first.trajectory.duration
+    assert duration < 6.0
+    # After the trajectory's duration plus the timeout it counts as aborted: goal avoided,
+    # a new plan published, the timeout counted on /diagnostics.
+    assert spin_until(ex, lambda: len(sim.trajectories) >= 2, duration + 10.0)
+    assert planner.status_timeouts >= 1
+    assert planner.pi.guard.blocked(first.chosen_candidate.goal[None, :2]).tolist() == [True]
+
+
 def test_render_timeout_retries_then_falls_back(ros_ctx):
     from ap_msgs_py.runtime import spin_until
 

@@ -463,6 +463,9 @@ class PlannerConfig:
     """Time to wait for a render reply, s."""
     render_retries: int = 2
     """Re-sends of a render request that timed out, before falling back."""
+    status_timeout_s: float = 30.0
+    """Seconds beyond a trajectory's duration to wait for its terminal status; then it counts
+    as aborted (the vehicle may be gone) and the planner plans again from the odometry."""
     seed: int = 0
     """Seed of the planner's random generator."""
     max_iterations: int = 0
@@ -495,6 +498,7 @@ class PlannerConfig:
         _positive(
             "PlannerConfig",
             render_timeout_s=self.render_timeout_s,
+            status_timeout_s=self.status_timeout_s,
             sample_rate=self.sample_rate,
             tick_period_s=self.tick_period_s,
         )

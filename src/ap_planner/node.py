@@ -103,6 +103,9 @@ class PlannerNode(Node):
         self.errors = 0
         self.fallbacks = 0
         self.aborted = 0
+        self.status_timeouts = 0
+        self.status_deadline = math.inf
+        """Monotonic time by which the expected trajectory's terminal status must come."""
         self.terminated = False
         self._last_id = 0
         # Rendering state (pi): the round's views and the replies to its requests so far.
@@ -328,8 +331,26 @@ class PlannerNode(Node):
                     )
                     self._finish(rec)
             return
+        if not self.sim_done and time.monotonic() > self.status_deadline:
+            self._status_timed_out()
         if self._ready():
             self._plan()
+
+    def _status_timed_out(self) -> None:
+        """No terminal status for the expected trajectory: count it as aborted, plan again."""
+        self.status_timeouts += 1
+        self.get_logger().error(
+            f"no status for trajectory {self.expected_id} within {self.config.status_timeout_s}"
+            f" s after its end (is the simulator or vehicle running?); counting it as aborted"
+        )
+        core = self.pi if self.pi is not None else self.baseline
+        if core is not None:
+            core.guard.trajectory_failed(self.iteration, "no status from the vehicle")
+        self.status_deadline = math.inf
+        self.sim_done = True
+        self.sim_done_time_ns = self._now_ns()
+        self._t_sim_done = time.monotonic()
+        self._publish_diagnostics()
 
     def _complete_candidates(self) -> list[ViewEntropies]:
         """Per-candidate entropies of the leading candidates whose every view was replied."""
@@ -428,11 +449,17 @@ class PlannerNode(Node):
             cand = rec.chosen_candidate
             path = matrices_to_path(path_poses(cand.waypoints), tid, "map")
         except (MsgError, PlannerError) as err:
+            # Nothing was sent, so no status will come: plan again (the watchdog ends a run
+            # that keeps failing here).
             self._error(f"could not publish trajectory: {err}")
+            self.sim_done = True
             self.state = "waiting"
             return
         self.state = "waiting"
         self._t_published = time.monotonic()
+        self.status_deadline = (
+            self._t_published + rec.trajectory.duration + self.config.status_timeout_s
+        )
         self.pub_traj.publish(msg)
         self.pub_path.publish(path)
         self._publish_diagnostics()
@@ -481,6 +508,7 @@ class PlannerNode(Node):
             "no_progress_iterations": rec.no_progress if rec is not None else 0,
             "failed_goals": len(core.guard.memory.goals) if core is not None else 0,
             "aborted_trajectories": self.aborted,
+            "status_timeouts": self.status_timeouts,
             "terminated": self.terminated,
             "stop_reason": self.stop_reason,
             "planner": self.config.planner,
