@@ -291,3 +291,16 @@ def test_mixed_goals_reach_for_unknown_space_and_avoid_earlier_goals():
             assert np.linalg.norm(c.goal[:2]) > 1.0
     with pytest.raises(PlannerError, match="goal_sampling"):
         PlannerConfig(goal_sampling="frontier")
+
+
+def test_relative_termination_follows_the_runs_own_scale():
+    # Information ten times larger than the absolute threshold's scale: the absolute rule
+    # never fires, the relative one fires once the excess stays below 30 % of its peak.
+    term = Termination(threshold=0.0, patience=2, relative=0.3)
+    fired = [term.update(x) for x in (5.0, 8.0, 3.0, 2.0, 2.3, 1.0)]
+    assert term.peak == 8.0 and term.level == pytest.approx(2.4)
+    # 3.0 is above 30 % of the peak 8.0; 2.0 and 2.3 are two low iterations in a row.
+    assert fired == [False, False, False, False, True, True]
+    assert not Termination(threshold=0.0, patience=2).update(2.0)  # absolute rule: never
+    with pytest.raises(PlannerError, match="relative"):
+        Termination(relative=1.0)

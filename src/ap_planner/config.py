@@ -277,6 +277,9 @@ class InformationConfig:
     the termination rule tests the best candidate's *excess* information over theirs: the
     ensemble's disagreement on views it has already observed (model mismatch between the
     members) is a floor that no flight can reduce, and the rule should not wait for it."""
+    threshold_relative: float = 0.0
+    """An iteration also counts as low when its score is below this share of the run's
+    highest score so far (0: the absolute ``threshold`` alone)."""
     distance_discount: float = 0.0
     """Next-best-view cost, 1/m: a candidate is chosen by ``information * exp(-distance_discount
     * path length)``, so a far goal must be worth its metres (0: information alone, as the
@@ -296,6 +299,11 @@ class InformationConfig:
             threshold=self.threshold,
             distance_discount=self.distance_discount,
         )
+        if not 0.0 <= self.threshold_relative < 1.0:
+            raise PlannerError(
+                f"InformationConfig.threshold_relative must lie in [0, 1), got "
+                f"{self.threshold_relative!r}"
+            )
         if self.aggregate not in ("mean", "sum"):
             raise PlannerError(
                 f"InformationConfig.aggregate must be 'mean' or 'sum', got {self.aggregate!r}"
@@ -416,6 +424,9 @@ class PlannerConfig:
     """Termination threshold on the best candidate's score, nats (pi)."""
     patience: int = 5
     """Consecutive low iterations that terminate (pi)."""
+    threshold_relative: float = 0.0
+    """pi: an iteration is also low below this share of the run's highest excess information
+    so far (0: ``threshold`` alone)."""
     reference_views: int = 8
     """Already-flown camera poses scored with each iteration's candidates; termination tests
     the best candidate's information in excess of theirs (0: the raw best, as the paper)."""
@@ -549,6 +560,7 @@ class PlannerConfig:
             aggregate=self.aggregate,
             threshold=self.threshold,
             patience=self.patience,
+            threshold_relative=self.threshold_relative,
             reference_views=self.reference_views,
             distance_discount=self.distance_discount,
         )

@@ -134,25 +134,44 @@ def score_views(entropies: ViewEntropies, config: InformationConfig | None = Non
 
 @dataclass
 class Termination:
-    """Stop when the best score stays below ``threshold`` for ``patience`` iterations in a row."""
+    """Stop when the best score stays low for ``patience`` iterations in a row.
+
+    Low means below ``threshold`` or, with ``relative`` > 0, below ``relative`` times the
+    highest score of the run so far (its peak): a scale-free rule that holds whatever the
+    information's absolute scale (scene, members, profile) is.
+    """
 
     threshold: float = 0.15
     """Score below which an iteration counts as low, nats."""
     patience: int = 5
     """Consecutive low iterations that terminate."""
+    relative: float = 0.0
+    """Share of the run's peak score below which an iteration counts as low too (0: off)."""
     low_count: int = field(default=0, init=False)
     """Current run of low iterations."""
     terminated: bool = field(default=False, init=False)
     """Whether the rule has fired (it stays fired)."""
+    peak: float = field(default=-np.inf, init=False)
+    """Highest score recorded so far."""
 
     def __post_init__(self) -> None:
         if self.patience < 1:
             raise PlannerError(f"termination patience must be >= 1, got {self.patience}")
+        if not 0.0 <= self.relative < 1.0:
+            raise PlannerError(f"termination relative must lie in [0, 1), got {self.relative}")
+
+    @property
+    def level(self) -> float:
+        """Score below which the next iteration counts as low, nats."""
+        return max(self.threshold, self.relative * self.peak) if self.relative > 0 else (
+            self.threshold
+        )
 
     def update(self, best: float) -> bool:
         """Record one iteration's best score; returns whether exploration has terminated."""
         if not self.terminated:
-            self.low_count = self.low_count + 1 if best < self.threshold else 0
+            self.peak = max(self.peak, best)
+            self.low_count = self.low_count + 1 if best < self.level else 0
             self.terminated = self.low_count >= self.patience
         return self.terminated
 

@@ -424,7 +424,10 @@ class PIPlanner:
         self.information: InformationConfig = config.information()
         self.builder = TrajectoryBuilder(config.timing(), config.yaw(), MinSnapConfig())
         self.rng = np.random.default_rng(config.seed if seed is None else seed)
-        self.termination = Termination(self.information.threshold, self.information.patience)
+        self.termination = Termination(
+            self.information.threshold, self.information.patience,
+            self.information.threshold_relative,
+        )
         self.guard = ProgressGuard(config.progress())
         self.iteration = 0
         self.history: list[IterationRecord] = []
