@@ -14,7 +14,8 @@ class SimConfig:
     """Flat parameter set of the simulator node."""
 
     scene: str = "0"
-    """Generator seed (digits), Replica-format scene directory, or mesh file (PLY/OBJ/GLB)."""
+    """Apartment seed (digits), generated scene ``family:seed`` (``office:3``; see
+    ``ap_sim.families.FAMILIES``), Replica-format scene directory, or mesh file (PLY/OBJ/GLB)."""
     width: int = 160
     """Image width, pixels."""
     height: int = 120
@@ -50,7 +51,9 @@ class SimConfig:
 
     def __post_init__(self) -> None:
         if not str(self.scene).strip():
-            raise SimError("scene must name a generator seed, a directory or a mesh file")
+            raise SimError(
+                "scene must name a generator seed, family:seed, a directory or a mesh file"
+            )
         if self.width < 1 or self.height < 1:
             raise SimError(f"width and height must be >= 1; got {self.width} x {self.height}")
         if not 0 < self.hfov_deg < 180:

@@ -1,14 +1,19 @@
-"""Scene loading: generator seeds, Replica-format directories and generic meshes.
+"""Scene loading: generated scenes, Replica-format directories and generic meshes.
 
 ``load_scene(spec)`` takes
 
 - an int, or a string of digits: the seed of a generated apartment;
+- ``"family:seed"`` (``"office:3"``) or a bare family name (seed 0): a generated scene of one
+  of ``ap_sim.families.FAMILIES`` (``"apartment:3"`` is the same as ``"3"``);
 - a directory: a Replica-format scene, ``mesh_semantic.ply`` (vertex colours, per-face
   ``object_id``) with ``info_semantic.json`` (objects with class ids; class names), either in
   the directory itself or in its ``habitat/`` subdirectory, plus an optional ``rooms.json``
   (``[{"name": ..., "box": [[x0, y0, z0], [x1, y1, z1]]}, ...]``);
 - a file: a ``mesh_semantic.ply`` (its ``info_semantic.json`` beside it), or any mesh trimesh
   reads (PLY, OBJ, GLB/GLTF), whose mesh/node names map to classes.
+
+A path that exists always wins over a family spec, so a file or directory whose name holds a
+colon still loads.
 
 PLY files are read by the small parser below (ASCII and binary, both endiannesses,
 polygon faces triangulated as fans), so no extra package is needed.
@@ -27,7 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ap_sim.errors import SimError
-from ap_sim.generator import ApartmentConfig, generate_apartment
+from ap_sim.families import FAMILIES, FamilyConfig, family_names, generate_scene
 from ap_sim.scene import (
     PATTERN_FLAT,
     PATTERN_PLASTER,
@@ -46,9 +51,14 @@ _PLY_TYPES = {
 _MESH_SUFFIXES = (".ply", ".obj", ".glb", ".gltf", ".off", ".stl")
 
 _SPEC_HELP = (
-    "expected a generator seed (digits), a Replica-format scene directory holding "
+    "expected a generator seed (digits), family:seed for a generated scene of one of the "
+    f"families {', '.join(FAMILIES)}, a Replica-format scene directory holding "
     "mesh_semantic.ply and info_semantic.json, or a mesh file (.ply, .obj, .glb, .gltf)"
 )
+
+_FAMILY_SPEC = re.compile(r"(?P<family>[A-Za-z][A-Za-z0-9_\-]+)(?::(?P<seed>[^/\\]*))?")
+"""``family`` or ``family:seed``: a name of two or more characters (so a drive letter such as
+``C:`` is never one) and a seed holding no path separator."""
 
 
 class PlyProperty(NamedTuple):
@@ -516,20 +526,55 @@ def load_mesh(
     )
 
 
+def parse_family_spec(spec: str) -> tuple[str, int] | None:
+    """Read a generated-scene spec: digits, ``family:seed`` or a bare family name.
+
+    Args:
+        spec: the scene spec.
+
+    Returns:
+        (family, seed), or None when ``spec`` does not have that form (a path, say). A bare
+        name that is not a family also gives None; ``name:seed`` with an unknown family or a
+        seed that is not a non-negative integer raises ``SimError``.
+    """
+    text = str(spec).strip()
+    if re.fullmatch(r"\d+", text):
+        return "apartment", int(text)
+    m = _FAMILY_SPEC.fullmatch(text)
+    if m is None:
+        return None
+    family, seed = m.group("family").lower(), m.group("seed")
+    if seed is None:
+        return (family, 0) if family in FAMILIES else None
+    if family not in FAMILIES:
+        raise SimError(
+            f"scene '{text}': unknown scene family '{m.group('family')}' (and no such file or "
+            f"directory); the families are {family_names()}"
+        )
+    if not re.fullmatch(r"\d+", seed.strip()):
+        raise SimError(
+            f"scene '{text}': the seed after '{m.group('family')}:' must be a non-negative "
+            f"integer; got '{seed}'"
+        )
+    return family, int(seed)
+
+
 def load_scene(
     spec: int | str | Path,
     class_map: Mapping[str, str] | None = None,
     up: str = "z",
-    config: ApartmentConfig | None = None,
+    config: FamilyConfig | None = None,
 ) -> Scene:
-    """Load a scene from a generator seed, a Replica-format directory or a mesh file.
+    """Load a scene: a generated one, a Replica-format directory or a mesh file.
 
     Args:
-        spec: an int or a string of digits (generator seed), a directory (Replica format)
-            or a mesh file.
+        spec: an int or a string of digits (apartment seed), ``"family:seed"`` or a family
+            name (see ``ap_sim.families``), a directory (Replica format) or a mesh file. An
+            existing path is loaded as a path even if it looks like ``family:seed``.
         class_map: node-name pattern -> class name, for generic meshes.
         up: up axis of a loaded mesh, "z" or "y".
-        config: apartment configuration for a generator seed.
+        config: the family's configuration (e.g. ``ApartmentConfig`` for a seed) for a
+            generated scene.
 
     Returns:
         The scene.
@@ -537,17 +582,20 @@ def load_scene(
     if isinstance(spec, bool):
         raise SimError(f"scene spec must be a seed or a path; got {spec!r}")
     if isinstance(spec, int | np.integer):
-        return generate_apartment(int(spec), config)
+        return generate_scene("apartment", int(spec), config)
     text = str(spec).strip()
     if re.fullmatch(r"\d+", text):
-        return generate_apartment(int(text), config)
+        return generate_scene("apartment", int(text), config)
     if not text:
         raise SimError(f"scene spec is empty ({_SPEC_HELP})")
     path = Path(text).expanduser()
+    if not path.exists():
+        family = parse_family_spec(text)
+        if family is not None:
+            return generate_scene(*family, config)
+        raise SimError(f"scene '{text}' does not exist ({_SPEC_HELP})")
     if path.is_dir():
         return load_replica(path, up=up)
-    if not path.exists():
-        raise SimError(f"scene '{text}' does not exist ({_SPEC_HELP})")
     if path.name == "mesh_semantic.ply":
         return load_replica(path, up=up)
     if path.suffix.lower() not in _MESH_SUFFIXES:

@@ -3,6 +3,7 @@
 Usage::
 
     python -m ap_sim.show_scene --scene 0 --out layout.png [--objects objects.json]
+    python -m ap_sim.show_scene --scene office:3 --out office.png
 """
 
 from __future__ import annotations
@@ -90,7 +91,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m ap_sim.show_scene", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scene", default="0",
-                        help="generator seed, Replica-format directory or mesh file")
+                        help="apartment seed, family:seed (office:3, loft:0, ring:1, ...), "
+                             "Replica-format directory or mesh file")
     parser.add_argument("--out", default="layout.png", help="output PNG")
     parser.add_argument("--objects", default=None, help="also write the object table (JSON)")
     parser.add_argument("--height", type=float, default=1.5, help="free-space slice height, m")
