@@ -58,8 +58,9 @@ FRACTIONS = (0.25, 0.5, 1.0)
 """Fractions of the distance budget at which objects found are reported."""
 PARTS = ("train_s", "render_s", "plan_s", "flight_s")
 """Per-iteration wall-time columns of iterations.csv."""
-DEFAULT_SCENES = ("apartment:0", "office:1", "open:2")
-"""Three scenes of three generator families (ap_sim.families)."""
+DEFAULT_SCENES = ("apartment:0", "loft:1", "ring:2")
+"""Three scenes of three generator families (ap_sim.families.FAMILIES; the office family
+is about twice the size and needs about twice the budget and time)."""
 AUC_POINTS = 101
 """Samples of the found-fraction curve over the first half of the budget."""
 

@@ -641,7 +641,8 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m launch_scripts.compare", description=__doc__.split("\n\n")[0]
     )
-    p.add_argument("--scenes", nargs="+", default=["0"], help="scene specs (seeds or paths)")
+    p.add_argument("--scenes", nargs="+", default=["0"],
+                   help="scene specs (family:seed, seeds or paths)")
     p.add_argument("--planners", nargs="+", choices=PLANNERS, default=list(PLANNERS))
     p.add_argument("--seeds", nargs="+", type=int, default=[0])
     p.add_argument("--profile", default="default", help="tiny | default | paper | path.yaml")

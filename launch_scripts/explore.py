@@ -140,7 +140,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--profile", default="default", help="tiny | default | paper | path.yaml")
     p.add_argument(
-        "--scene", default="0", help="generator seed, or a scene directory/file (Replica, PLY)"
+        "--scene", default="0",
+        help="family:seed (apartment, office, loft, ring), a seed (apartment), or a scene "
+        "directory/file (Replica, PLY, OBJ, GLB)"
     )
     p.add_argument("--planner", choices=PLANNERS, default="pi")
     p.add_argument("--seed", type=int, default=0, help="seed of the mapper and planner")
