@@ -146,3 +146,18 @@ def test_observed_grid_like_mapper_grid():
     assert og.shape == (5, 7) and og.resolution == 0.3
     gm = og.to_grid_map()
     assert (gm.data == U).all() and gm.origin[2] == 1.5
+
+
+def test_frequency_order_survives_underflowing_probabilities():
+    from ap_planner.baselines import weighted_order
+
+    og = ObservedGrid((8, 8), 0.25, [0.0, 0.0], 1.5)
+    og.passes[:, :] = 1
+    og.seen[:, :] = 5000  # exp(-beta * 5000) underflows to 0 for all but one cell
+    og.seen[1, 6] = 0
+    cfg = PlannerConfig(planner="frequency", n_views=3, beta=1.0, dilation_cells=0, seed=5)
+    planner = BaselinePlanner("frequency", og, cfg)
+    rec = planner.plan(np.array([0.3, 0.3, 1.5]), 0.0)  # rng.choice(p=...) raised ValueError
+    assert np.allclose(rec.chosen_candidate.goal[:2], [1.625, 0.375])
+    order = weighted_order(np.array([0.0, 1.0, 0.0, 3.0]), np.random.default_rng(0))
+    assert sorted(order.tolist()) == [0, 1, 2, 3] and set(order[:2].tolist()) == {1, 3}

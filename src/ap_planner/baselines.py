@@ -205,6 +205,20 @@ def frontier_clusters(
     return relabel[labels], int(len(keep))
 
 
+def weighted_order(weights: npt.ArrayLike, rng: np.random.Generator) -> npt.NDArray[np.int64]:
+    """All indices of (G,) ``weights`` in a random order drawn without replacement.
+
+    Efraimidis-Spirakis keys ``u^(1/w)`` (compared as ``log(u) / w``): the first index is
+    drawn with probability proportional to its weight, and so on. Zero weights (a
+    distribution whose tail underflowed) come last instead of failing, which
+    ``rng.choice(..., replace=False, p=...)`` does when fewer weights than draws are non-zero.
+    """
+    w = np.asarray(weights, dtype=np.float64)
+    with np.errstate(divide="ignore"):
+        keys = np.log(rng.random(len(w))) / w
+    return np.argsort(-keys, kind="stable")
+
+
 def frequency_distribution(counts: npt.ArrayLike, beta: float) -> npt.NDArray[np.float64]:
     """(G,) probabilities ``exp(-beta (c_i - min_j c_j))``, normalised, for counts (G,)."""
     c = np.asarray(counts, dtype=np.float64)
@@ -292,7 +306,7 @@ class BaselinePlanner:
             probs = frequency_distribution(
                 self.observed.seen[goals[:, 0], goals[:, 1]], self.baseline.beta
             )
-            order = self.rng.choice(len(goals), size=len(goals), replace=False, p=probs)
+            order = weighted_order(probs, self.rng)
             scores = probs
         if not self.guard.stalled:
             order = order[: max(1, self.sampling.n_candidates)]
