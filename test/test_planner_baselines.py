@@ -99,8 +99,10 @@ def test_frontier_planner_goes_to_closest_unvisited_frontier():
     start = np.array([-2.0, 0.0, 1.5])
     rec = planner.plan(start, 0.0)
     goal = rec.chosen_candidate.goal
-    # Frontier column: the last known free column (col 14, x in [-0.2, 0.0)).
-    assert goal[0] == pytest.approx(-0.1)
+    # Frontier column: the last known free column (col 14, x in [-0.2, 0.0)); goals are the
+    # traversable cells within two cells of it (the planning grid keeps a cell of margin
+    # from unknown space), the nearest of them from the start.
+    assert goal[0] == pytest.approx(-0.5)
     assert abs(goal[1] - start[1]) < 0.3  # the nearest frontier cell, straight ahead
     assert not rec.spin_only and rec.trajectory.duration > rec.trajectory.path_duration
     rec2 = planner.plan(start, 0.0)

@@ -33,7 +33,7 @@ def _dense_cells(waypoints, res):
     "goal, expected", [((4, 4), 4 * S2), ((0, 4), 4.0), ((2, 4), 2 * S2 + 2), ((3, 0), 3.0)]
 )
 def test_dijkstra_open_grid_known_lengths(goal, expected):
-    pg = build_planning_grid(_grid(np.zeros((5, 5))), GridConfig(dilation_cells=0))
+    pg = build_planning_grid(_grid(np.zeros((5, 5))), GridConfig(dilation_cells=0, margin_cells=0))
     sp = shortest_paths(pg, _center((0, 0)))
     assert sp.distance[goal] == pytest.approx(expected)
     cells = sp.cell_path(goal)
@@ -44,7 +44,7 @@ def test_dijkstra_open_grid_known_lengths(goal, expected):
 def test_dijkstra_detour_around_wall_without_corner_cutting():
     data = np.zeros((5, 5))
     data[0:4, 2] = 100  # wall with one opening at row 4
-    pg = build_planning_grid(_grid(data), GridConfig(dilation_cells=0))
+    pg = build_planning_grid(_grid(data), GridConfig(dilation_cells=0, margin_cells=0))
     sp = shortest_paths(pg, _center((0, 0)))
     # Down to (4, 1), through the opening (4, 2) to (4, 3), diagonal, up to (0, 4).
     assert sp.distance[4, 2] == pytest.approx(4 + S2)
@@ -55,7 +55,7 @@ def test_dijkstra_detour_around_wall_without_corner_cutting():
 def test_dilation_blocks_neighbours_and_paths_avoid_it():
     data = np.zeros((9, 9))
     data[4, 4] = 100
-    pg = build_planning_grid(_grid(data, 0.1), GridConfig())
+    pg = build_planning_grid(_grid(data, 0.1), GridConfig(margin_cells=0))
     assert not pg.traversable[4, 4]
     assert not pg.traversable[3, 4] and not pg.traversable[4, 5]
     assert pg.traversable[3, 3]  # one-cell disk: diagonal neighbour stays free
@@ -69,10 +69,24 @@ def test_dilation_blocks_neighbours_and_paths_avoid_it():
     assert path.length > 0.8  # had to go round
 
 
+def test_margin_keeps_goals_and_paths_a_cell_from_unknown_space():
+    data = np.zeros((7, 9))
+    data[:, 6:] = -1  # unknown right part
+    data[0, :] = data[-1, :] = 100
+    pg = build_planning_grid(_grid(data), GridConfig(dilation_cells=0))
+    assert pg.free[3, 5] and not pg.traversable[3, 5]  # free, but next to unknown
+    assert pg.traversable[3, 4] and not pg.traversable[1, 2]  # row 1: next to the wall
+    assert not build_planning_grid(_grid(data), GridConfig(dilation_cells=0,
+                                                          margin_cells=2)).traversable[3, 4]
+    assert build_planning_grid(
+        _grid(data), GridConfig(dilation_cells=0, margin_cells=0)
+    ).traversable[3, 5]
+
+
 def test_unknown_is_neither_goal_nor_passage():
     data = np.zeros((7, 7))
     data[1:6, 3] = -1  # unknown strip: the straight line would cross it
-    pg = build_planning_grid(_grid(data), GridConfig(dilation_cells=0))
+    pg = build_planning_grid(_grid(data), GridConfig(dilation_cells=0, margin_cells=0))
     sp = shortest_paths(pg, _center((3, 0)))
     assert not np.isfinite(sp.distance[3, 3])
     with pytest.raises(PlannerError):
@@ -110,12 +124,12 @@ def test_supercover_includes_corner_neighbours():
 
 
 def test_start_outside_or_far_from_free_space_raises():
-    pg = build_planning_grid(_grid(np.zeros((4, 4))), GridConfig(dilation_cells=0))
+    pg = build_planning_grid(_grid(np.zeros((4, 4))), GridConfig(dilation_cells=0, margin_cells=0))
     with pytest.raises(PlannerError, match="outside"):
         shortest_paths(pg, [10.0, 10.0])
     data = np.full((6, 6), 100)
     data[0, 0] = 0
-    pg2 = build_planning_grid(_grid(data), GridConfig(dilation_cells=0))
+    pg2 = build_planning_grid(_grid(data), GridConfig(dilation_cells=0, margin_cells=0))
     with pytest.raises(PlannerError, match="from known free space"):
         shortest_paths(pg2, _center((5, 5)), snap_radius=1.0)
 
@@ -146,3 +160,19 @@ def test_candidate_trajectories_stay_in_traversable_cells_through_a_doorway():
     straight = builder.build(np.array([[0.5, 1.0, 1.5], [5.0, 5.0, 1.5]]), 0.0)
     bad = first_untraversable(straight, grid, start[:2], 0.0)
     assert bad is not None and 2.4 <= bad[1] <= 3.6
+
+
+def test_start_exemption_does_not_cover_a_curve_into_a_wall():
+    from ap_planner.planner import TrajectoryBuilder, untraversable_times
+
+    data = np.zeros((20, 20))
+    data[:, 12] = 100  # a wall at x in [1.2, 1.3)
+    grid = build_planning_grid(_grid(data, 0.1), GridConfig(dilation_cells=2))
+    start = np.array([1.0, 1.0, 1.5])  # inside the inflation, 0.2 m from the wall
+    builder = TrajectoryBuilder()
+    away = builder.build(np.array([start, [0.4, 1.0, 1.5]]), 0.0)
+    assert len(untraversable_times(away, grid, start[:2], 0.6)) == 0  # leaving is allowed
+    into = builder.build(np.array([start, [1.25, 1.0, 1.5]]), 0.0)
+    # Every sample of this curve is within 0.6 m of the start; the old exemption let it
+    # run into the wall.
+    assert len(untraversable_times(into, grid, start[:2], 0.6)) > 0

@@ -284,6 +284,9 @@ class BaselinePlanner:
             labels, _ = frontier_clusters(
                 frontier_mask(occupancy), self.baseline.min_frontier_cells
             )
+            # Frontier cells lie next to unknown space, inside the planning grid's margin:
+            # the goals are the traversable cells within two cells of a kept cluster.
+            labels = ndimage.grey_dilation(labels, size=(5, 5))
             goals = goals[labels[goals[:, 0], goals[:, 1]] > 0] if len(goals) else goals
             if len(goals) and self.visited:
                 xy = grid.cell_to_world(goals)

@@ -52,9 +52,17 @@ class GridConfig:
     """Obstacle inflation in cells, used when ``dilation_radius`` is 0 (default: one cell)."""
     allow_corner_cutting: bool = False
     """Allow a diagonal step between two blocked orthogonal neighbours (default: no)."""
+    margin_cells: int = 1
+    """Cells (8-neighbourhood rings) of margin around every cell that is not known free:
+    goals and paths keep that far from unknown space, whose unseen surfaces may reach into
+    the free cells at its edge (0: none)."""
 
     def __post_init__(self) -> None:
         _non_negative("GridConfig", dilation_radius=self.dilation_radius)
+        if int(self.margin_cells) != self.margin_cells or self.margin_cells < 0:
+            raise PlannerError(
+                f"GridConfig.margin_cells must be an integer >= 0, got {self.margin_cells!r}"
+            )
         if int(self.dilation_cells) != self.dilation_cells or self.dilation_cells < 0:
             raise PlannerError(
                 f"GridConfig.dilation_cells must be an integer >= 0, got {self.dilation_cells!r}"
@@ -466,6 +474,8 @@ class PlannerConfig:
     """Obstacle inflation, m; 0 = ``dilation_cells``."""
     dilation_cells: int = 1
     """Obstacle inflation in cells when ``dilation_radius`` is 0."""
+    margin_cells: int = 1
+    """Cells of margin around every cell that is not known free (unknown space included)."""
     wait_train_steps: int = 0
     """Mapper train steps since its last frame before planning (0 = don't wait)."""
     initial_train_steps: int = 0
@@ -534,7 +544,10 @@ class PlannerConfig:
 
     def grid(self) -> GridConfig:
         """The grid part."""
-        return GridConfig(dilation_radius=self.dilation_radius, dilation_cells=self.dilation_cells)
+        return GridConfig(
+            dilation_radius=self.dilation_radius, dilation_cells=self.dilation_cells,
+            margin_cells=self.margin_cells,
+        )
 
     def timing(self) -> TimingConfig:
         """The time-allocation part."""

@@ -4,9 +4,16 @@ Cells are indexed ``(row, col)`` with row along +y and col along +x, as in
 ``nav_msgs/OccupancyGrid`` and ``ap_msgs_py.occupancy.GridMap``: the centre of cell
 ``(i, j)`` is ``origin[:2] + ((j + 0.5) * res, (i + 0.5) * res)``.
 
-Traversable = known free and farther than the dilation radius from every occupied cell.
-Unknown cells are never traversable, neither as goals nor on paths: a path through space
-nobody has seen could run into a wall nobody has seen.
+Traversable = known free, farther than the dilation radius from every occupied cell, and
+(``margin_cells``, default 1) not 8-adjacent to a cell that is not known free (unknown or
+occupied). Unknown cells are never
+traversable, neither as goals nor on paths: a path through space nobody has seen could run
+into a wall nobody has seen. The one-cell margin around unknown space matters as much: a
+goal at the edge of the map (a frontier cell) lies 0.1 m from space nobody has seen, less
+than the body's radius, and a cell counts as free once any ray passed any part of it, so an
+unseen surface can fill most of a free cell at that edge. Without the margin, 12 of 22
+baseline explorations in ``benchmarks/core_explore.py`` touched such surfaces; with it none
+did (docs/design-notes.md).
 """
 
 from __future__ import annotations
@@ -142,6 +149,10 @@ def build_planning_grid(grid: GridLike, config: GridConfig | None = None) -> Pla
         blocked = ndimage.binary_dilation(occupied, structure=_disk(radius))
     else:
         blocked = occupied
+    # A margin around everything not known free (module docstring).
+    if config.margin_cells > 0 and not free.all():
+        ring = np.ones((2 * config.margin_cells + 1,) * 2, bool)
+        blocked = blocked | ndimage.binary_dilation(~free, structure=ring)
     return PlanningGrid(
         traversable=free & ~blocked,
         free=free,

@@ -371,8 +371,11 @@ def untraversable_times(
 ) -> npt.NDArray[np.float64]:
     """Times (s) of the sampled positions (every ~2 cm) outside the traversable cells.
 
-    Samples within ``clearance`` metres of ``start_xy`` are exempt: after a collision stop or
-    a spin near a wall the body itself may sit in an inflated cell.
+    The leading samples before the first traversable one are exempt when they stay within
+    ``clearance`` metres of ``start_xy`` and in known free cells (or the start's own cell):
+    after a collision stop or a spin near a wall the body itself may sit in an inflated cell
+    and must be able to leave it, but a curve that bulges back from the start into a wall
+    is not exempt.
     """
     duration = traj.path_duration
     if duration <= 0:
@@ -385,7 +388,17 @@ def untraversable_times(
     inside = grid.inside(rc)
     ok = np.zeros(len(xy), dtype=bool)
     ok[inside] = grid.traversable[rc[inside, 0], rc[inside, 1]]
-    ok |= np.linalg.norm(xy - np.asarray(start_xy, dtype=np.float64)[:2], axis=1) <= clearance
+    lead = len(ok) if ok.all() else int(np.argmax(ok)) if ok.any() else len(ok)
+    if lead and not ok[0]:
+        start_cell = grid.world_to_cell(np.asarray(start_xy, dtype=np.float64)[:2])
+        head = slice(0, lead)
+        near = np.linalg.norm(xy[head] - np.asarray(start_xy, dtype=np.float64)[:2],
+                              axis=1) <= clearance
+        free = np.zeros(lead, dtype=bool)
+        inside_h = inside[head]
+        free[inside_h] = grid.free[rc[head][inside_h, 0], rc[head][inside_h, 1]]
+        own = (rc[head] == start_cell).all(axis=1)
+        ok[head] |= near & (free | own)
     return t[~ok]
 
 
