@@ -53,10 +53,18 @@ def test_stop_all_escalates_when_sigint_is_ignored(tmp_path) -> None:
 
 def test_stop_one_child_keeps_the_others_and_is_not_reported_dead(tmp_path) -> None:
     sup = Supervisor(log_dir=tmp_path)
-    sup.start("a", ["python", "-c", "import time; time.sleep(30)"])
-    sup.start("b", ["python", "-c", "import time; time.sleep(30)"])
+    child = "import time; print('ready', flush=True); time.sleep(30)"
+    sup.start("a", ["python", "-c", child])
+    sup.start("b", ["python", "-c", child])
     try:
-        time.sleep(0.3)
+        # Wait until both interpreters are up: a SIGINT during start-up (a loaded machine
+        # takes seconds) can be swallowed by the import machinery.
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not all(
+            (tmp_path / f"{n}.log").exists() and b"ready" in (tmp_path / f"{n}.log").read_bytes()
+            for n in ("a", "b")
+        ):
+            time.sleep(0.05)
         # SIGINT ends a sleeping Python child (KeyboardInterrupt re-raised as the signal).
         assert sup.stop("a", timeout_s=5) in (-signal.SIGINT, 1)
         assert not _alive(sup.pid("a")) and _alive(sup.pid("b"))
