@@ -189,13 +189,19 @@ def _frame(i: int, w=8, h=6) -> Frame:
     return Frame(rgb, depth, sem, intrinsics(w, h), T)
 
 
-def test_bootstrap_differs_between_members_and_drives_sampling():
+@pytest.mark.parametrize("mode", ["fixed", "redraw"])
+def test_bootstrap_differs_between_members_and_drives_sampling(mode):
     store = KeyframeStore(50, 8, 6, 10, n_members=2, recent_frames=2, recent_fraction=0.0,
-                          seed=3)
+                          seed=3, bootstrap=mode)
     for i in range(20):
         store.add(_frame(i))
     c0, c1 = store.boot_counts[0, :20], store.boot_counts[1, :20]
-    assert c0.sum() == c1.sum() == 20
+    if mode == "redraw":
+        assert c0.sum() == c1.sum() == 20
+    else:  # Poisson(1) weights, never 0 for every member at once
+        assert 10 <= c0.sum() <= 30 and 10 <= c1.sum() <= 30
+        assert np.all((c0 > 0) | (c1 > 0))
+        assert (c0 == 0).any() and (c1 == 0).any()
     assert not np.array_equal(c0, c1)
     rng = np.random.default_rng(0)
     for k, counts in enumerate((c0, c1)):
@@ -208,7 +214,11 @@ def test_bootstrap_differs_between_members_and_drives_sampling():
         assert np.allclose(batch.depth, 1.0 + batch.frame)
     before = store.boot_counts.copy()
     store.add(_frame(20))
-    assert not np.array_equal(before[:, :21], store.boot_counts[:, :21])  # redrawn on arrival
+    if mode == "redraw":  # every frame's count redrawn on arrival
+        assert not np.array_equal(before[:, :20], store.boot_counts[:, :20])
+    else:  # fixed at arrival: earlier frames keep their weights, the new one has its own
+        assert np.array_equal(before[:, :20], store.boot_counts[:, :20])
+        assert store.boot_counts[:, 20].any()
 
 
 def test_recent_half_comes_from_newest_frames():

@@ -120,3 +120,50 @@ def test_mesh_extraction(trained, tmp_path):
 
     loaded = trimesh.load(path, process=False)
     assert len(loaded.faces) == len(mesh.faces)
+
+
+def test_checkpoint_of_format_1_loads_with_its_settings_or_is_refused(tmp_path):
+    import dataclasses
+    import warnings
+
+    from ap_mapper.checkpoint import FORMAT
+    from ap_mapper.config import FORMAT_1_SETTINGS
+
+    old_cfg = tiny_config(**FORMAT_1_SETTINGS)
+    old = Trainer(old_cfg)
+    old.add_frame(ROOM.render(W, H, K, look_pose([0.0, 0.0, 1.2], 0.0)))
+    old.train(2)
+    path = save_checkpoint(old, tmp_path / "v2.pt")
+    state = torch.load(path, weights_only=True)
+    assert state["format"] == FORMAT == 2
+    # What a format-1 file looks like: no format-2 fields in its config.
+    state["format"] = 1
+    for k in ("unknown_space", "render_background", "background_depth_var", "member_hash",
+              "bootstrap", "unknown_closing"):
+        state["config"].pop(k)
+    v1 = tmp_path / "v1.pt"
+    torch.save(state, v1)
+    with pytest.warns(UserWarning, match="format 1"):
+        loaded = load_checkpoint(v1)
+    assert (loaded.cfg.member_hash, loaded.cfg.bootstrap) == ("shared", "redraw")
+    pose = look_pose([0.3, 0.0, 1.2], 0.5)
+    a = old.render_views(pose[None], W, H, K)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        b = load_checkpoint(v1, **{k: getattr(old_cfg, k)
+                                   for k in ("unknown_space", "render_background")})
+    for x, y in zip(a, b.render_views(pose[None], W, H, K), strict=True):
+        assert torch.equal(x, y)
+    # A trainer with independent hash designs cannot take its tensors (same shapes, other
+    # meaning); neither can it take a format-2 checkpoint trained with a shared design.
+    independent = Trainer(tiny_config(member_hash="independent"))
+    with pytest.raises(MapperError, match="format 1.*member_hash='shared'"):
+        restore_checkpoint(independent, v1)
+    with pytest.raises(MapperError, match="trained with member_hash='shared'"):
+        restore_checkpoint(independent, path)
+    restore_checkpoint(Trainer(dataclasses.replace(tiny_config(), **FORMAT_1_SETTINGS)), v1)
+    restore_checkpoint(Trainer(tiny_config()), v1)  # this version's defaults train alike
+    state["format"] = 7
+    torch.save(state, tmp_path / "v7.pt")
+    with pytest.raises(MapperError, match="has format 7"):
+        load_checkpoint(tmp_path / "v7.pt")

@@ -2,6 +2,15 @@
 
 Only tensors and primitive containers are stored; loading uses torch.load(weights_only=True),
 so nothing beyond those is ever unpickled.
+
+Format 2 (this version) stores the fields added with it: the per-member hash designs
+(`member_hash`) and bootstraps (`bootstrap`), whose non-default values change what the stored
+tensors mean (not their shapes), and the render-time `unknown_space`, `unknown_closing`,
+`render_background`, `background_depth_var`. A format-1 checkpoint was trained with one shared
+hash design and a redrawn bootstrap (this version's defaults): `load_checkpoint` restores it
+with those and warns that it now renders with the unknown-space prior and background term;
+`restore_checkpoint` into a trainer with `member_hash='independent'` or `bootstrap='fixed'`
+refuses it, naming the format and the settings.
 """
 
 from __future__ import annotations
@@ -9,16 +18,22 @@ from __future__ import annotations
 import dataclasses
 import os
 import tempfile
+import warnings
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from ap_mapper.config import MapperConfig
+from ap_mapper.config import FORMAT_1_SETTINGS, MapperConfig
 from ap_mapper.errors import MapperError
 from ap_mapper.trainer import Trainer
 
-FORMAT = 1
+FORMAT = 2
+"""Checkpoint format written by this version."""
+READABLE_FORMATS = (1, 2)
+"""Formats it can read (1 only with the training settings it was written with)."""
+TRAINING_MEANING = ("member_hash", "bootstrap")
+"""Config fields that change what stored tensors mean (not their shapes)."""
 
 
 def _config_to_primitive(cfg: MapperConfig) -> dict[str, object]:
@@ -92,16 +107,49 @@ def _read(path: str | os.PathLike) -> dict:
         raise MapperError(f"checkpoint {str(path)!r} does not exist") from err
     except Exception as err:  # noqa: BLE001 -- torch raises many types for a bad file
         raise MapperError(f"checkpoint {str(path)!r} could not be read: {err}") from err
-    if not isinstance(state, dict) or state.get("format") != FORMAT:
+    if not isinstance(state, dict) or "format" not in state:
+        raise MapperError(f"checkpoint {str(path)!r} is not an ap_mapper checkpoint")
+    if state["format"] not in READABLE_FORMATS:
         raise MapperError(
-            f"checkpoint {str(path)!r} is not an ap_mapper checkpoint of format {FORMAT}"
+            f"checkpoint {str(path)!r} has format {state['format']!r}; this mapper reads "
+            f"formats {list(READABLE_FORMATS)} (written by another version of ap_mapper)"
         )
     return state
+
+
+def _stored_settings(state: dict) -> dict[str, object]:
+    """The training-meaning settings a checkpoint was written with."""
+    if state["format"] == 1:
+        return {k: FORMAT_1_SETTINGS[k] for k in TRAINING_MEANING}
+    stored = state.get("config", {})
+    defaults = {f.name: f.default for f in dataclasses.fields(MapperConfig)}
+    return {k: stored.get(k, defaults[k]) for k in TRAINING_MEANING}
+
+
+def _check_meaning(trainer: Trainer, state: dict, path: str | os.PathLike) -> None:
+    stored = _stored_settings(state)
+    clash = {k: (v, getattr(trainer.cfg, k)) for k, v in stored.items()
+             if getattr(trainer.cfg, k) != v}
+    if not clash:
+        return
+    what = ", ".join(f"{k}={a!r} (this mapper: {b!r})" for k, (a, b) in clash.items())
+    if state["format"] == 1:
+        raise MapperError(
+            f"checkpoint {str(path)!r} has format 1 (written before per-member hash designs "
+            f"and the fixed bootstrap of format {FORMAT}): its tensors mean {what}; restore "
+            f"it with those settings (-p member_hash:=shared -p bootstrap:=redraw) or start "
+            f"afresh"
+        )
+    raise MapperError(
+        f"checkpoint {str(path)!r} was trained with {what}; restore it with the settings it "
+        f"was written with"
+    )
 
 
 def restore_checkpoint(trainer: Trainer, path: str | os.PathLike) -> Trainer:
     """Load a checkpoint into an existing trainer (its shapes must match the stored ones)."""
     state = _read(path)
+    _check_meaning(trainer, state, path)
     try:
         with trainer.lock:
             trainer.ensemble.load_state_dict(
@@ -113,6 +161,7 @@ def restore_checkpoint(trainer: Trainer, path: str | os.PathLike) -> Trainer:
             trainer.steps_at_last_frame = int(c["steps_at_last_frame"])
         with trainer._obs_lock:
             trainer.observed.load_state_dict(state["observed"])
+            trainer._closed = None
         kf = state["keyframes"]
         trainer.keyframes.load_state({
             "rgb": kf["rgb"].numpy(), "depth": kf["depth"].numpy(),
@@ -133,8 +182,22 @@ def load_checkpoint(
     """Build a Trainer from a checkpoint's own config and restore its state.
 
     `overrides` replace config fields that do not change shapes (device, render sizes, ...).
+    A format-1 checkpoint is loaded with the training settings it was written with
+    (`member_hash='shared'`, `bootstrap='redraw'`) and a warning; rendering uses this
+    version's defaults unless overridden (`unknown_space='grid', render_background=False`
+    reproduce its old renders).
     """
-    cfg = config_from_primitive(_read(path)["config"])
+    state = _read(path)
+    cfg = config_from_primitive(state["config"])
+    if state["format"] == 1:
+        cfg = dataclasses.replace(cfg, **_stored_settings(state))
+        warnings.warn(
+            f"checkpoint {str(path)!r} has format 1 (before format {FORMAT}): loaded with its "
+            f"training settings member_hash='shared', bootstrap='redraw'; it renders with this "
+            f"version's unknown_space={cfg.unknown_space!r} and "
+            f"render_background={cfg.render_background} unless overridden",
+            stacklevel=2,
+        )
     if overrides:
         cfg = dataclasses.replace(cfg, **overrides)
     return restore_checkpoint(Trainer(cfg, device=device), path)

@@ -65,6 +65,19 @@ class MapperConfig:
     """Geometry features passed from the density MLP to the heads."""
     member_widths: tuple[float, ...] = (1.0, 0.5)
     """Width multiplier of each ensemble member (the paper: one large, one half width)."""
+    member_hash: str = "shared"
+    """'shared': one hash design (Instant-NGP's primes, no offset) for all members;
+    'independent': each member's hash grid has its own spatial-hash primes and its lattice
+    shifted by k / M of a cell per axis, so the members' collisions and interpolation errors
+    differ. Measured (bench_information): 'independent' raises the information of views of
+    seen surfaces (0.70 -> 0.76 nats one iteration after, 0.93 -> 1.05 long after) and barely
+    that of unknown space (2.78 -> 2.85, which the unknown-space prior sets), so it is off."""
+    bootstrap: str = "redraw"
+    """'redraw': every member's multinomial resample of all keyframes is redrawn at every
+    arrival; 'fixed': each keyframe gets a Poisson(1) weight per member when it arrives
+    (redrawn only if every member drew 0), never changed afterwards. Measured: 'fixed' raised
+    the information of views seen one iteration before (0.87 -> 1.27 nats two iterations into
+    the run) and the depth error (0.27 -> 0.34 m^2) without raising that of unknown space."""
     train_rays: int = 1024
     """Rays per training step and member."""
     train_samples: int = 12
@@ -84,6 +97,28 @@ class MapperConfig:
     opaque (faster; off by default: the EMA-max estimate overshoots early in training)."""
     transmittance_eps: float = 1e-3
     """Early termination: samples after the transmittance fell below this get no weight."""
+    unknown_space: str = "prior"
+    """What a member renders in never-observed voxels (the observed grid) at render time;
+    training never reaches them. 'prior': member k of M renders them with opacity
+    k / (M - 1) across one voxel (member 0 sees through unknown space, the last one finds it
+    solid) and an unknown colour and class (uniform), instead of its own extrapolation, so the
+    members disagree exactly where nothing was observed; the fields are sampled only in
+    observed voxels. 'field': they are never skipped, each member's own density is sampled
+    there. 'grid': the member's occupancy grid decides like anywhere else (the design before
+    the information diagnostic; both members extrapolate the same fog there and agree)."""
+    unknown_closing: int = 1
+    """Voxels of morphological closing of the observed mask before the 'prior' applies: the
+    depth rays that mark voxels observed (every observed_stride-th pixel) leave holes of a
+    voxel between them at a distance (5 % of the voxels every pixel would have observed in
+    the default profile); a hole in a seen wall would otherwise count as unknown (0 = the
+    raw mask). Rendering only; the planner's free space uses the raw mask."""
+    render_background: bool = True
+    """Rendering composites what is left of a ray's transmittance at `far` with a background:
+    depth `far` with variance background_depth_var, colour 0.5 with variance 1/12 per channel
+    (uniform on [0, 1]), uniform classes; so a transparent ray is an unknown observation, not a
+    confident black pixel at depth 0. Training keeps the black, weight-only composite."""
+    background_depth_var: float = 9.0
+    """Depth variance of the background term, m^2 (3 m standard deviation)."""
     lr_grid: float = 1e-2
     """Adam learning rate of the hash tables."""
     lr_mlp: float = 2e-3
@@ -193,6 +228,8 @@ class MapperConfig:
                 raise MapperError(f"{name} must be a positive number, got {value}")
         if self.far <= self.near:
             raise MapperError(f"far ({self.far}) must exceed near ({self.near})")
+        if self.unknown_closing < 0:
+            raise MapperError(f"unknown_closing must be >= 0, got {self.unknown_closing}")
         if self.hash_level_scale < 1.0:
             raise MapperError(f"hash_level_scale must be >= 1, got {self.hash_level_scale}")
         if not self.member_widths or any(w <= 0 for w in self.member_widths):
@@ -213,6 +250,20 @@ class MapperConfig:
             self.device == "cpu" or self.device.startswith("cuda")
         ):
             raise MapperError(f"device must be 'auto', 'cpu' or 'cuda[:n]', got {self.device!r}")
+        if self.unknown_space not in ("prior", "field", "grid"):
+            raise MapperError(
+                f"unknown_space must be 'prior', 'field' or 'grid', got {self.unknown_space!r}"
+            )
+        if self.member_hash not in ("independent", "shared"):
+            raise MapperError(
+                f"member_hash must be 'independent' or 'shared', got {self.member_hash!r}"
+            )
+        if self.bootstrap not in ("fixed", "redraw"):
+            raise MapperError(f"bootstrap must be 'fixed' or 'redraw', got {self.bootstrap!r}")
+        if not (math.isfinite(self.background_depth_var) and self.background_depth_var > 0):
+            raise MapperError(
+                f"background_depth_var must be a positive number, got {self.background_depth_var}"
+            )
         if self.precision not in ("auto", "fp32", "bf16"):
             raise MapperError(
                 f"precision must be 'auto', 'fp32' or 'bf16', got {self.precision!r}"
@@ -255,3 +306,16 @@ def resolve_device(name: str) -> str:
     if name.startswith("cuda") and not torch.cuda.is_available():
         raise MapperError(f"device {name!r} requested but CUDA is not available")
     return name
+
+
+FORMAT_1_SETTINGS: dict[str, object] = {
+    "unknown_space": "grid",
+    "render_background": False,
+    "member_hash": "shared",
+    "bootstrap": "redraw",
+}
+"""The values of the fields added with checkpoint format 2 that reproduce the design before
+(format 1): never-observed voxels rendered from the members' own extrapolation (both
+extrapolate the same fog there), no background term, one hash design for all members, a
+bootstrap redrawn at every arrival. `dataclasses.replace(cfg, **FORMAT_1_SETTINGS)` restores
+the old behaviour (the benchmark's and tests' 'old' variant)."""

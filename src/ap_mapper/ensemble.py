@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -14,13 +15,16 @@ from ap_mapper.errors import MapperError
 from ap_mapper.field import SemanticField
 from ap_mapper.occupancy import OccupancyGrid
 from ap_mapper.rendering import (
+    Background,
     RayMarch,
     Rays,
     RenderOutput,
+    UnknownPrior,
     camera_rays,
     march_rays,
     render_rays,
     sample_rays,
+    solid_prior,
 )
 
 LockFactory = Callable[[], contextlib.AbstractContextManager]
@@ -33,7 +37,10 @@ class Ensemble(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.device_name = resolve_device(cfg.device if device is None else device)
-        self.members = nn.ModuleList(SemanticField(cfg, w) for w in cfg.member_widths)
+        m = len(cfg.member_widths)
+        self.members = nn.ModuleList(
+            SemanticField(cfg, w, member=k, n_members=m) for k, w in enumerate(cfg.member_widths)
+        )
         self.mixed_precision = resolve_precision(cfg.precision, self.device_name)
         """Whether the members' MLPs run under bf16 autocast."""
         for member in self.members:
@@ -63,24 +70,82 @@ class Ensemble(nn.Module):
         generator: torch.Generator | None = None,
         t_max: torch.Tensor | None = None,
         march: RayMarch | None = None,
+        observed: Tensor | None = None,
+        information: bool = False,
+        unknown: Tensor | None = None,
     ) -> RenderOutput:
         """Render rays with member k (samples placed with its own grid).
 
         With t_max (training: observed depth + margin) the grid's transmittance is never used;
         otherwise only when cfg.grid_transmittance. `march` (from :meth:`march`) shares the
         grid-independent part of sampling between members.
+
+        `information` (compact inference only) renders the member's predictive distribution
+        for the entropies: cfg.render_background and, given the flat observed-voxel mask
+        `observed`, cfg.unknown_space in never-observed voxels. Without it the output is the
+        field's own composite (point estimates: images, evaluation), as in training.
+        `unknown` (from :meth:`unknown_segments` of `march`) spares recomputing it per member.
         """
         cfg = self.cfg
+        inference = compact and t_max is None and information
+        include = exclude = prior = None
+        if inference and cfg.unknown_space != "grid" and (
+            observed is not None or unknown is not None
+        ):
+            if march is None:
+                march = self.march(rays)
+            if unknown is None:
+                unknown = self.unknown_segments(march, observed)
+            density = self.prior_density(k)
+            if cfg.unknown_space == "field":
+                include = unknown
+            elif math.isinf(density):
+                prior, exclude = solid_prior(march.seg_lo, march.seg_len, unknown)
+            else:
+                exclude = unknown
+                if density > 0:
+                    prior = UnknownPrior(march.seg_lo, march.seg_len, unknown, density)
         samples = sample_rays(
             rays, self.grids[k], n_samples=n_samples or cfg.render_samples,
             min_step=cfg.min_step, near=cfg.near, far=cfg.far, generator=generator,
             jitter=jitter, t_max=t_max,
             grid_transmittance=t_max is None and cfg.grid_transmittance, march=march,
+            include=include, exclude=exclude,
+        )
+        background = (
+            Background(cfg.far, cfg.background_depth_var)
+            if inference and cfg.render_background else None
         )
         return render_rays(
             self.members[k], rays, samples, transmittance_eps=cfg.transmittance_eps,
-            compact=compact,
+            compact=compact, background=background, prior=prior,
         )
+
+    def prior_density(self, k: int) -> float:
+        """Member k's prior density in never-observed voxels, 1/m (unknown_space 'prior').
+
+        Its opacity across one voxel is k / (M - 1): member 0 sees through unknown space
+        (0), the last member finds it solid (math.inf: a wall where unknown space begins),
+        the others lie between (one member: transparent).
+        """
+        m = self.n_members
+        alpha = k / (m - 1) if m > 1 else 0.0
+        return math.inf if alpha >= 1.0 else -math.log1p(-alpha) / self.cfg.voxel_size
+
+    def unknown_segments(self, march: RayMarch, observed: Tensor) -> Tensor:
+        """(R, M) bool: march segments that start in a never-observed voxel of the grid.
+
+        Args:
+            march: the rays' march.
+            observed: (n_cells,) bool observed mask over the members' grid (same shape).
+        """
+        obs = observed.to(march.idx.device).reshape(-1)
+        if obs.numel() != self.grids[0].n_cells:
+            raise MapperError(
+                f"observed mask has {obs.numel()} voxels, the grids {self.grids[0].n_cells}"
+            )
+        start = march.idx[:, :-1]
+        return ~obs[start] & march.inside[:, :-1] & (march.seg_len > 0)
 
     def march(self, rays: Rays) -> RayMarch:
         """The members' common ray march for rendering (all grids have one shape)."""
@@ -96,6 +161,8 @@ class Ensemble(nn.Module):
         *,
         view_batch: int | None = None,
         lock: LockFactory | None = None,
+        observed: Tensor | None = None,
+        information: bool = False,
     ) -> RenderOutput:
         """Render B views with every member.
 
@@ -106,6 +173,11 @@ class Ensemble(nn.Module):
             K: (3, 3) intrinsics for that resolution.
             view_batch: views per chunk (default cfg.view_batch).
             lock: factory of a context manager held while each chunk reads the parameters.
+            observed: (n_cells,) bool mask of observed voxels for cfg.unknown_space (None:
+                the members' grids decide everywhere).
+            information: render the members' predictive distributions for the entropies
+                (background term, unknown-space prior; see :meth:`render_member`) instead of
+                the fields' point estimates.
 
         Returns:
             RenderOutput whose fields have leading shape (M, B, H, W) (members, views, rows,
@@ -125,9 +197,15 @@ class Ensemble(nn.Module):
         for b0 in range(0, T.shape[0], vb):
             rays = camera_rays(width, height, K, T[b0:b0 + vb], device=self.device_name)
             march = self.march(rays)
+            unknown = (
+                self.unknown_segments(march, observed)
+                if information and observed is not None and self.cfg.unknown_space != "grid"
+                else None
+            )
             for k in range(self.n_members):
                 with lock():
-                    out = self.render_member(k, rays, compact=True, march=march)
+                    out = self.render_member(k, rays, compact=True, march=march,
+                                             information=information, unknown=unknown)
                 chunks[k].append(RenderOutput(*(f.cpu() for f in out)))
         b = T.shape[0]
         fields = []

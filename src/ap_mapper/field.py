@@ -8,7 +8,7 @@ import torch
 from torch import Tensor, nn
 
 from ap_mapper.config import MapperConfig
-from ap_mapper.hashgrid import HashGrid
+from ap_mapper.hashgrid import HashGrid, member_hash_design
 
 
 class FieldOutput(NamedTuple):
@@ -86,10 +86,13 @@ def _pad_rows(x: Tensor, enabled: bool) -> Tensor:
 class SemanticField(nn.Module):
     """One ensemble member: density MLP of two hidden layers, colour and class heads.
 
-    `width` multiplies the hidden widths (1.0: 128 / 64 units; 0.5: the half-width member).
+    `width` multiplies the hidden widths (1.0: 128 / 64 units; 0.5: the half-width member);
+    `member` of `n_members` picks the hash design (cfg.member_hash).
     """
 
-    def __init__(self, cfg: MapperConfig, width: float = 1.0) -> None:
+    def __init__(
+        self, cfg: MapperConfig, width: float = 1.0, member: int = 0, n_members: int = 1
+    ) -> None:
         super().__init__()
         self.width = float(width)
         self.mixed = False
@@ -99,6 +102,9 @@ class SemanticField(nn.Module):
             cfg.bounds_min, cfg.bounds_max, n_levels=cfg.hash_levels,
             n_features=cfg.hash_features, log2_table=cfg.hash_log2_table,
             cell_size=cfg.hash_cell_size, level_scale=cfg.hash_level_scale,
+            **dict(zip(("primes", "offset"), member_hash_design(
+                member, n_members, cfg.member_hash == "independent"
+            ), strict=True)),
         )
         hidden = max(4, round(cfg.density_hidden * width))
         head = max(4, round(cfg.head_hidden * width))

@@ -12,9 +12,35 @@ from torch import Tensor, nn
 from ap_mapper.errors import MapperError
 
 _PRIMES = (1, 2654435761, 805459861)
-# The same primes as int32 (two's complement): int32 products wrap like Instant-NGP's uint32
-# hash, and the low bits that index the table equal those of exact int64 products.
-_PRIMES_I32 = tuple(p - 2**32 if p >= 2**31 else p for p in _PRIMES)
+"""Instant-NGP's spatial-hash primes (member 0, and every member with a shared design)."""
+_MORE_PRIMES = (3674653429, 2097192037, 1434869437, 2165219737, 2246822519, 3266489917,
+                668265263, 374761393)
+"""Further large primes (tiny-cuda-nn's list, then xxHash's): the y and z multipliers of
+members 1, 2, ... when the members' hash grids are independent."""
+
+
+def _as_i32(p: int) -> int:
+    # int32 (two's complement): int32 products wrap like Instant-NGP's uint32 hash, and the
+    # low bits that index the table equal those of exact int64 products.
+    return p - 2**32 if p >= 2**31 else p
+
+
+def member_hash_design(member: int, n_members: int, independent: bool) -> tuple[
+    tuple[int, int, int], tuple[float, float, float]
+]:
+    """Spatial-hash primes and lattice offset (fractions of a cell) of one ensemble member.
+
+    Shared design: every member uses Instant-NGP's primes and no offset. Independent: member
+    k > 0 takes two further primes for y and z, and every member's lattice is shifted by
+    k / n_members of a cell along each axis (the members' cell corners interleave).
+    """
+    if not independent or member == 0:
+        return _PRIMES, (0.0, 0.0, 0.0)
+    pool = _MORE_PRIMES
+    i = (2 * (member - 1)) % len(pool)
+    primes = (1, pool[i], pool[(i + 1) % len(pool)])
+    f = float(member) / float(n_members)
+    return primes, (f, f, f)
 
 
 
@@ -78,6 +104,8 @@ class HashGrid(nn.Module):
         cell_size: float = 0.08,
         level_scale: float = 2.0,
         init_scale: float = 1e-4,
+        primes: tuple[int, int, int] = _PRIMES,
+        offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ) -> None:
         super().__init__()
         if n_levels < 1 or n_features < 1 or cell_size <= 0:
@@ -85,8 +113,14 @@ class HashGrid(nn.Module):
                 f"hash grid needs n_levels, n_features >= 1 and cell_size > 0, got "
                 f"{n_levels}, {n_features}, {cell_size}"
             )
+        if not all(0.0 <= o < 1.0 for o in offset):
+            raise MapperError(f"hash grid offsets must lie in [0, 1) cells, got {offset}")
         lo = torch.tensor(bounds_min, dtype=torch.float32)
         hi = torch.tensor(bounds_max, dtype=torch.float32)
+        self.primes = tuple(int(p) for p in primes)
+        self._primes_i32 = tuple(_as_i32(p) for p in self.primes)
+        self.offset = tuple(float(o) for o in offset)
+        shifted = any(o > 0 for o in self.offset)
         self.n_levels = n_levels
         self.n_features = n_features
         self.table_size = 2**log2_table
@@ -94,10 +128,15 @@ class HashGrid(nn.Module):
         dense = []
         for level in range(n_levels):
             cells = torch.ceil((hi - lo) / (cell_size / level_scale**level)).long().clamp(min=1)
+            cells = cells + 1 if shifted else cells  # a shifted lattice needs one more cell
             res.append(cells)
             dense.append(math.prod(int(c) + 1 for c in cells) <= self.table_size)
         self.register_buffer("bounds_min", lo)
         self.register_buffer("extent", hi - lo)
+        # Per level: lattice coordinate = (x - lo) * scale + shift (cells), in [0, res].
+        self._scale = [
+            tuple(float(c) for c in (r - 1 if shifted else r).tolist()) for r in res
+        ]
         self._res = [tuple(int(c) for c in r) for r in res]  # cells per axis and level
         self._dense = dense
         self.accumulate_in_place = False
@@ -123,10 +162,12 @@ class HashGrid(nn.Module):
         unit = ((x - self.bounds_min) / self.extent).clamp(0.0, 1.0)  # (N, 3)
         n = x.shape[0]
         outs = []
+        shift = torch.tensor(self.offset, dtype=x.dtype, device=x.device)
         for level in range(self.n_levels):
             rx, ry, rz = self._res[level]
             res = torch.tensor((rx, ry, rz), dtype=x.dtype, device=x.device)
-            pos = unit * res
+            scale = torch.tensor(self._scale[level], dtype=x.dtype, device=x.device)
+            pos = unit * scale + shift
             base = torch.minimum(pos.floor(), res - 1)
             frac = pos - base  # (N, 3) in [0, 1]
             base = base.int()  # int32 index math: half the memory traffic of int64
@@ -138,7 +179,7 @@ class HashGrid(nn.Module):
                 ax = [two[:, a] * strides[a] for a in range(3)]
                 idx = ax[0][:, :, None, None] + ax[1][:, None, :, None] + ax[2][:, None, None, :]
             else:
-                ax = [two[:, a] * _PRIMES_I32[a] for a in range(3)]
+                ax = [two[:, a] * self._primes_i32[a] for a in range(3)]
                 idx = ax[0][:, :, None, None] ^ ax[1][:, None, :, None] ^ ax[2][:, None, None, :]
                 idx = idx & (self.table_size - 1)
             wts = torch.stack([1.0 - frac, frac], dim=-1)  # (N, 3, 2)

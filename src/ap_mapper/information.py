@@ -5,7 +5,9 @@ the members' entropies (conditional); their difference is the mutual information
 planner scores. Colour and depth use Gaussians whose mixture variance follows the law of total
 variance (mean of the members' variances + variance of their means); classes are categorical
 (entropy of the mean distribution vs mean entropy); occupancy is Bernoulli on the
-termination probability. All entropies in nats; per-view values are pixel means.
+termination probability (the probability that the ray ends before `far`; the Bernoulli
+entropy of its complement, the probability that it reaches `far`, is the same). All entropies
+in nats; per-view values are pixel means.
 """
 
 from __future__ import annotations
@@ -138,6 +140,10 @@ def render_information(
 ) -> ViewInformation:
     """Render B poses with every member and compute their entropies, cfg.view_batch at a time.
 
+    The renders are the members' predictive distributions (`render_views(...,
+    information=True)`): with cfg.render_background a transparent ray ends in an unknown
+    background at `far`, and a Trainer renders never-observed voxels as cfg.unknown_space
+    says (an Ensemble alone has no observed grid and leaves them to the members' grids).
     Only per-view numbers (and, with keep_maps, the pixel maps) are kept, so memory stays
     bounded by one chunk of renders however many views are requested.
 
@@ -158,7 +164,9 @@ def render_information(
         T = T[None]
     parts: list[ViewInformation] = []
     for b0 in range(0, max(1, T.shape[0]), cfg.view_batch):
-        renders = trainer_or_ensemble.render_views(T[b0:b0 + cfg.view_batch], width, height, K)
+        renders = trainer_or_ensemble.render_views(
+            T[b0:b0 + cfg.view_batch], width, height, K, information=True
+        )
         parts.append(view_information(
             renders, keep_maps=keep_maps, min_rgb_var=cfg.min_rgb_var,
             min_depth_var=cfg.min_depth_var,

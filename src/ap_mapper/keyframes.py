@@ -128,12 +128,16 @@ class KeyframeStore:
         recent_frames: int = 4,
         recent_fraction: float = 0.5,
         seed: int = 0,
+        bootstrap: str = "redraw",
     ) -> None:
         if capacity < 1 or width < 1 or height < 1 or n_members < 1:
             raise MapperError(
                 f"keyframe store needs positive capacity/size/members, got {capacity}, "
                 f"{width}x{height}, {n_members}"
             )
+        if bootstrap not in ("fixed", "redraw"):
+            raise MapperError(f"bootstrap must be 'fixed' or 'redraw', got {bootstrap!r}")
+        self.bootstrap = bootstrap
         self.capacity, self.width, self.height = capacity, width, height
         self.num_classes = num_classes
         self.recent_frames, self.recent_fraction = recent_frames, recent_fraction
@@ -155,7 +159,11 @@ class KeyframeStore:
         return min(self.count, self.capacity)
 
     def add(self, frame: Frame) -> int:
-        """Store a frame already at training resolution and redraw the bootstraps.
+        """Store a frame already at training resolution and draw its bootstrap weights.
+
+        With the fixed bootstrap the new frame gets a Poisson(1) weight per member (drawn
+        again while every member's is 0), the other frames keep theirs; with 'redraw' every
+        member's multinomial resample of all stored frames is redrawn.
 
         Returns:
             The slot it went to.
@@ -188,8 +196,18 @@ class KeyframeStore:
             self.poses[slot] = frame.T_world_cam
             self.order[slot] = self.count
             self.count += 1
-            self._redraw_locked()
+            if self.bootstrap == "fixed":
+                self._draw_frame_locked(slot)
+            else:
+                self._redraw_locked()
             return slot
+
+    def _draw_frame_locked(self, slot: int) -> None:
+        m = self.boot_counts.shape[0]
+        w = self._rng.poisson(1.0, size=m)
+        while m > 1 and not w.any():  # a frame every member left out would be wasted
+            w = self._rng.poisson(1.0, size=m)
+        self.boot_counts[:, slot] = np.maximum(w, 1) if m == 1 else w
 
     def _redraw_locked(self) -> None:
         n = len(self)
@@ -199,9 +217,13 @@ class KeyframeStore:
             self.boot_counts[k, :n] = np.bincount(idx, minlength=n)
 
     def resample(self) -> None:
-        """Redraw every member's bootstrap resample of the stored keyframes."""
+        """Redraw every member's bootstrap weights of the stored keyframes."""
         with self._lock:
-            if len(self):
+            n = len(self)
+            if n and self.bootstrap == "fixed":
+                for slot in range(n):
+                    self._draw_frame_locked(slot)
+            elif n:
                 self._redraw_locked()
 
     def recent_slots(self) -> npt.NDArray[np.int64]:
@@ -214,8 +236,8 @@ class KeyframeStore:
         """Draw a ray batch for one member through its bootstrap resample.
 
         A fraction `recent_fraction` of the rays comes from the recent window, the rest from
-        all keyframes, frames chosen in proportion to how often the member's bootstrap drew
-        them (the recent window falls back to uniform when the resample missed all of it).
+        all keyframes, frames chosen in proportion to the member's bootstrap weights (the
+        recent window falls back to uniform when the member's weights there are all 0).
         """
         with self._lock:
             n = len(self)
@@ -228,7 +250,8 @@ class KeyframeStore:
             p_recent = rc / rc.sum() if rc.sum() > 0 else np.full(len(recent), 1 / len(recent))
             frames = np.concatenate([
                 rng.choice(recent, size=n_recent, p=p_recent),
-                rng.choice(n, size=n_rays - n_recent, p=counts / counts.sum()),
+                rng.choice(n, size=n_rays - n_recent,
+                           p=counts / counts.sum() if counts.sum() > 0 else None),
             ])
             u = rng.integers(0, self.width, size=n_rays)
             v = rng.integers(0, self.height, size=n_rays)

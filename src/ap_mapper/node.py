@@ -249,11 +249,13 @@ class MapperNode(Node):
             if not np.all(np.isfinite(T)):
                 raise MapperError("non-finite pose")
             w, h = self.cfg.image_width, self.cfg.image_height
-            r = self.trainer.render_views(T[None], w, h, scale_intrinsics(self.camera, w, h))
+            Ks = scale_intrinsics(self.camera, w, h)
+            r = self.trainer.render_views(T[None], w, h, Ks)
+            r_info = self.trainer.render_views(T[None], w, h, Ks, information=True)
         except (MapperError, ValueError) as err:
             self._drop(f"image request {rid}", str(err), request=True)
             return
-        ent = pixel_entropies(r, min_rgb_var=self.cfg.min_rgb_var,
+        ent = pixel_entropies(r_info, min_rgb_var=self.cfg.min_rgb_var,
                               min_depth_var=self.cfg.min_depth_var)
         pi = sum(ent[2 * i] - ent[2 * i + 1] for i in range(len(MODALITIES)))[0]
         rgb = (r.rgb.mean(0)[0].clamp(0, 1) * 255 + 0.5).to(torch.uint8).numpy()

@@ -195,3 +195,23 @@ class ObservedGrid(VoxelIndexer):
     def grid(self) -> Tensor:
         """(X, Y, Z) bool observed mask."""
         return self.observed.reshape(self.shape)
+
+    def closed(self, radius: int) -> Tensor:
+        """(n_cells,) bool observed mask after a morphological closing of `radius` voxels.
+
+        Dilation then erosion with a (2 radius + 1)^3 cube: fills unobserved holes up to
+        2 radius voxels across that observed voxels surround (what the sparse marking rays
+        left out between them) while the boundary of observed space stays where it was.
+        Voxels outside the grid count as observed for the erosion, so the border is kept.
+        """
+        if radius <= 0:
+            return self.observed.clone()
+        import torch.nn.functional as F
+
+        k = 2 * radius + 1
+        x = self.observed.reshape(1, 1, *self.shape).float()
+        dil = F.max_pool3d(x, k, stride=1, padding=radius)
+        ero = -F.max_pool3d(
+            F.pad(-dil, (radius,) * 6, value=-1.0), k, stride=1, padding=0
+        )
+        return (ero > 0.5).reshape(-1) | self.observed

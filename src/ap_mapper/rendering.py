@@ -69,6 +69,55 @@ class RenderOutput(NamedTuple):
     """(R,) termination probability sum_i w_i in [0, 1]."""
 
 
+UNKNOWN_RGB = 0.5
+"""Mean colour of an unknown observation (uniform on [0, 1] per channel)."""
+UNKNOWN_RGB_VAR = 1.0 / 12.0
+"""Its variance per channel."""
+
+
+class Background(NamedTuple):
+    """What a ray observes past `far` when the field leaves transmittance (render time)."""
+
+    t: float
+    """Distance along the ray of the background, metres (the far limit)."""
+    depth_var: float
+    """Variance of its depth, m^2."""
+
+
+class UnknownPrior(NamedTuple):
+    """A member's prior on never-observed voxels, over the segments of a :class:`RayMarch`.
+
+    Its density replaces the field's in never-observed segments (which are then not
+    sampled); what terminates there has an unknown colour and class (uniform). An infinite
+    density is a wall at the entry of the first unknown segment (`wall`).
+    """
+
+    seg_lo: Tensor
+    """(R, M) start distance of each march segment, metres."""
+    seg_len: Tensor
+    """(R, M) length of each segment, metres."""
+    unknown: Tensor
+    """(R, M) bool: the segment lies in a never-observed voxel."""
+    density: float
+    """The member's prior density there, 1/m (> 0; math.inf: solid)."""
+    wall: Tensor | None = None
+    """(R,) with a solid prior: distance of the first unknown segment (inf: none), metres."""
+
+
+def solid_prior(seg_lo: Tensor, seg_len: Tensor, unknown: Tensor) -> tuple[UnknownPrior, Tensor]:
+    """A solid prior and the segments not to sample: the unknown ones and all behind the wall.
+
+    Returns:
+        The prior and the (R, M) bool exclude mask for :func:`sample_rays`.
+    """
+    has = unknown.any(dim=1)
+    first = unknown.to(torch.uint8).argmax(dim=1)
+    wall = torch.where(has, seg_lo.gather(1, first[:, None])[:, 0],
+                       torch.full_like(seg_lo[:, 0], math.inf))
+    exclude = unknown | (seg_lo >= wall[:, None])
+    return UnknownPrior(seg_lo, seg_len, unknown, math.inf, wall), exclude
+
+
 def _as_tensor(a: np.ndarray | Tensor, device: torch.device | str) -> Tensor:
     if isinstance(a, Tensor):
         return a.to(device=device, dtype=torch.float32)
@@ -224,6 +273,8 @@ def sample_rays(
     t_max: Tensor | None = None,
     grid_transmittance: bool = True,
     march: RayMarch | None = None,
+    include: Tensor | None = None,
+    exclude: Tensor | None = None,
 ) -> Samples:
     """Place a fixed number of samples per ray in the occupied part of the ray.
 
@@ -248,6 +299,8 @@ def sample_rays(
         grid_transmittance: stop at the grid's opaque point (rendering).
         march: a precomputed :func:`march_rays` of these rays (then near, far and t_max are
             not used again); lets the members of an ensemble share it.
+        include: (R, M) bool march segments sampled whatever the grid says.
+        exclude: (R, M) bool march segments never sampled (they take precedence).
 
     Returns:
         Samples with shapes (R, S).
@@ -259,7 +312,12 @@ def sample_rays(
     t0, seg_lo, seg_len, idx, inside = march
     m = seg_lo.shape[1]
     occ_e = grid.binary[idx] & inside
-    occ = (occ_e[:, :-1] | occ_e[:, 1:]) & (seg_len > 0)
+    occ = occ_e[:, :-1] | occ_e[:, 1:]
+    if include is not None:
+        occ = occ | include
+    if exclude is not None:
+        occ = occ & ~exclude
+    occ = occ & (seg_len > 0)
     if grid_transmittance:
         dens_e = torch.where(occ_e, grid.density[idx], torch.zeros_like(seg_lo[:, :1]))
         tau = torch.maximum(dens_e[:, :-1], dens_e[:, 1:]) * seg_len
@@ -287,7 +345,7 @@ def sample_rays(
 
 
 def weights_from_density(
-    sigma: Tensor, delta: Tensor, transmittance_eps: float
+    sigma: Tensor, delta: Tensor, transmittance_eps: float, tau_extra: Tensor | None = None
 ) -> tuple[Tensor, Tensor]:
     """Rendering weights w_i = T_i (1 - exp(-sigma_i delta_i)) with early termination.
 
@@ -295,12 +353,16 @@ def weights_from_density(
         sigma: (R, S) densities, 1/m.
         delta: (R, S) interval lengths, metres (0 for padding).
         transmittance_eps: samples whose incoming transmittance is below this get weight 0.
+        tau_extra: (R, S) optional optical depth before each sample from elsewhere (a prior
+            on the unknown stretches of the ray in front of it).
 
     Returns:
         weights (R, S) and incoming transmittance (R, S).
     """
     tau = sigma * delta
     tau_before = torch.cumsum(tau, dim=1) - tau
+    if tau_extra is not None:
+        tau_before = tau_before + tau_extra
     trans = torch.exp(-tau_before)
     alpha = 1.0 - torch.exp(-tau)
     w = trans * alpha * (trans > transmittance_eps)
@@ -352,6 +414,8 @@ def render_rays(
     transmittance_eps: float = 1e-3,
     compact: bool = False,
     group: int = 4,
+    background: Background | None = None,
+    prior: UnknownPrior | None = None,
 ) -> RenderOutput:
     """Volume-render rays through a field.
 
@@ -365,10 +429,17 @@ def render_rays(
             False (training, differentiable): density on every valid sample, heads where the
             weight is non-zero; outputs equal a dense evaluation.
         group: samples per group along the ray in compact mode.
+        background: composite the remaining transmittance with this background (compact
+            mode): depth at `background.t`, unknown colour and class; the outputs are then
+            proper distributions (weights sum to 1) and semantics are not renormalised.
+        prior: the member's prior on never-observed segments (compact mode; the samples
+            must not lie in those segments, see sample_rays' exclude).
 
     Returns:
         The RenderOutput (R rays).
     """
+    if not compact and (background is not None or prior is not None):
+        raise MapperError("background and prior terms are for compact (inference) rendering")
     r, s = samples.t.shape
     dev = rays.origins.device
     pts = rays.origins[:, None, :] + rays.directions[:, None, :] * samples.t[..., None]
@@ -389,9 +460,21 @@ def render_rays(
     evaluated: list[tuple[Tensor, Tensor, Tensor]] = []
     tau_acc = torch.zeros(r, device=dev)
     limit = -math.log(transmittance_eps)
+    p_before = None
+    if prior is not None and prior.wall is None:
+        # The prior's optical depth along the ray, per march segment and before each sample
+        # (a solid prior's wall lies behind every sample: nothing to add in front of them).
+        seg_tau = torch.where(prior.unknown, prior.seg_len * prior.density,
+                              torch.zeros_like(prior.seg_len))
+        seg_excl = torch.cumsum(seg_tau, dim=1) - seg_tau
+        j = torch.searchsorted(prior.seg_lo.contiguous(), samples.t.contiguous(), right=True)
+        j = (j - 1).clamp(0, prior.seg_lo.shape[1] - 1)
+        p_before = torch.gather(seg_excl, 1, j) + torch.gather(seg_tau, 1, j)
     for g0 in range(0, s, group):
         sl = slice(g0, min(s, g0 + group))
         mask = samples.valid[:, sl] & (tau_acc < limit)[:, None]
+        if p_before is not None:
+            mask = mask & (tau_acc[:, None] + p_before[:, sl] < limit)
         ri, si = torch.nonzero(mask, as_tuple=True)
         if ri.numel() == 0:
             break
@@ -400,8 +483,11 @@ def render_rays(
         sigma[ri, si] = sig
         evaluated.append((ri, si, geo))
         tau_acc = tau_acc + (sigma[:, sl] * samples.delta[:, sl]).sum(dim=1)
-    w, _ = weights_from_density(sigma, samples.delta, transmittance_eps)
+    w, _ = weights_from_density(sigma, samples.delta, transmittance_eps, p_before)
     w = torch.where(w > 1e-5, w, torch.zeros_like(w))
+    if background is not None or prior is not None:
+        return _render_open(field, rays, samples, sigma, w, evaluated, depth_samples,
+                            transmittance_eps, background, prior)
     color = torch.zeros(r, 3, device=dev)
     rgb_var = torch.zeros(r, 3, device=dev)
     acc = torch.zeros(r, c, device=dev)
@@ -419,3 +505,101 @@ def render_rays(
             rgb_var.index_add_(0, ri, wk[:, None] * (rgb_k - color[ri]) ** 2)
             acc.index_add_(0, ri, wk[:, None] * torch.softmax(logits_k, dim=-1))
     return _finish(w, depth_samples, color, rgb_var, acc)
+
+
+def _render_open(
+    field: Field,
+    rays: Rays,
+    samples: Samples,
+    sigma: Tensor,
+    w: Tensor,
+    evaluated: list[tuple[Tensor, Tensor, Tensor]],
+    depth_samples: Tensor,
+    transmittance_eps: float,
+    background: Background | None,
+    prior: UnknownPrior | None,
+) -> RenderOutput:
+    """Finish a compact render with the prior's segments and the background term.
+
+    Means and variances come from first and second moments over everything the ray can end
+    in: field samples, prior segments (unknown colour, uniform classes), the background.
+    """
+    r = rays.origins.shape[0]
+    dev = rays.origins.device
+    c = field.num_classes
+    color = torch.zeros(r, 3, device=dev)
+    color2 = torch.zeros(r, 3, device=dev)
+    acc = torch.zeros(r, c, device=dev)
+    if evaluated:
+        ri = torch.cat([e[0] for e in evaluated])
+        si = torch.cat([e[1] for e in evaluated])
+        geo = torch.cat([e[2] for e in evaluated])
+        wk = w[ri, si]
+        keep = wk > 0
+        ri, si, wk = ri[keep], si[keep], wk[keep]
+        if ri.numel() > 0:
+            rgb_k, logits_k = field.heads(geo[keep], rays.directions[ri])
+            color.index_add_(0, ri, wk[:, None] * rgb_k)
+            color2.index_add_(0, ri, wk[:, None] * rgb_k * rgb_k)
+            acc.index_add_(0, ri, wk[:, None] * torch.softmax(logits_k, dim=-1))
+    w_field = w.sum(dim=1)
+    depth = (w * depth_samples).sum(dim=1)
+    depth2 = (w * depth_samples * depth_samples).sum(dim=1)
+    w_unknown = torch.zeros(r, device=dev)
+    if prior is not None and prior.wall is not None:
+        # A wall at the first unknown segment takes all the transmittance left.
+        hit = torch.isfinite(prior.wall)
+        w_unknown = torch.where(hit, (1.0 - w_field).clamp(min=0.0), w_unknown)
+        d_wall = torch.where(hit, prior.wall, torch.zeros_like(prior.wall)) * rays.z_scale
+        depth = depth + w_unknown * d_wall
+        depth2 = depth2 + w_unknown * d_wall * d_wall
+    elif prior is not None and prior.density > 0:
+        # Field optical depth in front of each segment: that of the samples before it.
+        tau_f = sigma * samples.delta
+        cum_f = torch.cat([torch.zeros(r, 1, device=dev), torch.cumsum(tau_f, dim=1)], dim=1)
+        # (padding samples sit at the ray's entry: move them past everything to keep order)
+        t_key = torch.where(samples.valid, samples.t, torch.full_like(samples.t, math.inf))
+        n_before = torch.searchsorted(t_key.contiguous(), prior.seg_lo.contiguous())
+        f_before = torch.gather(cum_f, 1, n_before)
+        seg_tau = torch.where(prior.unknown, prior.seg_len * prior.density,
+                              torch.zeros_like(prior.seg_len))
+        seg_excl = torch.cumsum(seg_tau, dim=1) - seg_tau
+        trans = torch.exp(-(f_before + seg_excl))
+        w_seg = trans * (1.0 - torch.exp(-seg_tau)) * (trans > transmittance_eps)
+        # Expected termination distance inside a segment of optical depth tau = density * L.
+        lam = prior.density
+        e = torch.exp(-seg_tau)
+        inside = torch.where(
+            seg_tau > 1e-4,
+            1.0 / lam - prior.seg_len * e / (1.0 - e).clamp(min=1e-12),
+            0.5 * prior.seg_len,
+        )
+        d_seg = (prior.seg_lo + inside) * rays.z_scale[:, None]
+        w_unknown = w_seg.sum(dim=1)
+        depth = depth + (w_seg * d_seg).sum(dim=1)
+        depth2 = depth2 + (w_seg * d_seg * d_seg).sum(dim=1)
+    opacity = (w_field + w_unknown).clamp(0.0, 1.0)
+    unk = w_unknown
+    if background is not None:
+        rest = (1.0 - opacity).clamp(min=0.0)
+        d_bg = background.t * rays.z_scale
+        depth = depth + rest * d_bg
+        depth2 = depth2 + rest * (d_bg * d_bg + background.depth_var)
+        unk = unk + rest
+        total = torch.ones_like(opacity)
+    else:
+        total = opacity
+    color = color + unk[:, None] * UNKNOWN_RGB
+    color2 = color2 + unk[:, None] * (UNKNOWN_RGB**2 + UNKNOWN_RGB_VAR)
+    acc = acc + unk[:, None] / c
+    eps = 1e-6
+    # sum w (x - X)^2 about the rendered mean X = sum w x, like the closed renderer (with the
+    # background the weights sum to 1 and this is the variance of the ray's distribution).
+    depth_var = (depth2 - depth * depth * (2.0 - total)).clamp(min=0)
+    rgb_var = (color2 - color * color * (2.0 - total)[:, None]).clamp(min=0)
+    if background is not None:
+        semantic = acc + eps / c
+        semantic = semantic / semantic.sum(dim=-1, keepdim=True)
+    else:
+        semantic = (acc + eps / c) / (opacity[:, None] + eps)
+    return RenderOutput(color, depth, semantic, rgb_var, depth_var, opacity)

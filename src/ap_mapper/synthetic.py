@@ -98,3 +98,25 @@ def spin_poses(
     return np.stack([
         look_pose(position, offset + 2 * np.pi * i / n, pitch) for i in range(n)
     ])
+
+
+def two_rooms() -> BoxRoom:
+    """Two rooms joined by a doorway: room A x in [-2, 1.9], room B x in [2.1, 6] (metres).
+
+    The wall between them (x in [1.9, 2.1]) is two boxes with a 1 m wide, 2 m high doorway
+    at y in [-0.5, 0.5] and a lintel above it; each room has two pieces of furniture.
+    Bounds for a mapper: (-2.2, -2.2, -0.2) .. (6.2, 2.2, 2.7).
+    """
+    return BoxRoom(
+        room_min=(-2.0, -2.0, 0.0),
+        room_max=(6.0, 2.0, 2.5),
+        boxes=(
+            ((1.9, -2.0, 0.0), (2.1, -0.5, 2.5)),  # wall, right of the doorway
+            ((1.9, 0.5, 0.0), (2.1, 2.0, 2.5)),  # wall, left of the doorway
+            ((1.9, -0.5, 2.0), (2.1, 0.5, 2.5)),  # lintel
+            ((-1.5, -1.3, 0.0), (-0.8, -0.2, 1.6)),  # room A furniture
+            ((0.2, 0.8, 0.0), (1.0, 1.6, 0.9)),
+            ((4.0, -1.2, 0.0), (5.0, -0.2, 1.0)),  # room B furniture
+            ((3.4, 0.9, 0.0), (4.4, 1.8, 1.5)),
+        ),
+    )

@@ -49,7 +49,7 @@ class Trainer:
         self.keyframes = KeyframeStore(
             cfg.max_keyframes, cfg.train_width, cfg.train_height, cfg.num_classes,
             n_members=self.ensemble.n_members, recent_frames=cfg.recent_frames,
-            recent_fraction=cfg.recent_fraction, seed=cfg.seed,
+            recent_fraction=cfg.recent_fraction, seed=cfg.seed, bootstrap=cfg.bootstrap,
         )
         tables = [m.encoding.table for m in self.ensemble.members]
         others = [
@@ -64,6 +64,8 @@ class Trainer:
             m.encoding.accumulate_in_place = True
         self.lock = threading.RLock()
         self._obs_lock = threading.Lock()
+        self._closed: tuple[int, torch.Tensor] | None = None
+        """(closing radius, closed observed mask), reset when frames are integrated."""
         self.steps = 0
         self.frames = 0
         self.steps_at_last_frame = 0
@@ -106,6 +108,7 @@ class Trainer:
         rng = torch.clamp(torch.nan_to_num(rng, posinf=max_r), max=max_r)
         with self._obs_lock:
             self.observed.integrate(rays.origins, rays.directions, rng, hit)
+            self._closed = None
 
     def observed_mask(self) -> torch.Tensor:
         """(X, Y, Z) bool copy of the observed-voxel mask."""
@@ -191,11 +194,26 @@ class Trainer:
 
     # ------------------------------------------------------------------ rendering
     def render_views(
-        self, T_world_cam: np.ndarray, width: int, height: int, K: np.ndarray
+        self, T_world_cam: np.ndarray, width: int, height: int, K: np.ndarray,
+        *, information: bool = False,
     ) -> RenderOutput:
-        """Render views with all members, holding the lock per chunk (see Ensemble)."""
+        """Render views with all members, holding the lock per chunk (see Ensemble).
+
+        Default: the fields' point estimates (images, evaluation). `information`: the
+        members' predictive distributions for the entropies, with cfg.render_background and
+        never-observed voxels (a snapshot of the observed grid, closed by
+        cfg.unknown_closing) rendered as cfg.unknown_space says.
+        """
+        observed = None
+        if information and self.cfg.unknown_space != "grid":
+            with self._obs_lock:
+                key = self.cfg.unknown_closing
+                if self._closed is None or self._closed[0] != key:
+                    self._closed = (key, self.observed.closed(key))
+                observed = self._closed[1]
         return self.ensemble.render_views(
-            T_world_cam, width, height, K, lock=lambda: self.lock
+            T_world_cam, width, height, K, lock=lambda: self.lock, observed=observed,
+            information=information,
         )
 
     def steps_since_last_frame(self) -> int:

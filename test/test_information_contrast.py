@@ -1,0 +1,89 @@
+"""The contrast the predictive information promises: unknown space scores above seen space.
+
+A tiny mapper is trained on the frames of one room of `synthetic.two_rooms()` (a turn near
+its centre that never faces the doorway straight on, then a batch of views of one corner).
+A view through the doorway into the unobserved room must then score well above a view of the
+corner the last batch observed: in the planner's weighted total (1/1/3/2) and in the
+occupancy term. With `FORMAT_1_SETTINGS` (the design before) both members extrapolate the
+same fog into the unobserved room and the contrast is gone (docs/design-notes.md).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from ap_mapper.config import FORMAT_1_SETTINGS, MapperConfig
+from ap_mapper.information import MODALITIES, render_information
+from ap_mapper.synthetic import intrinsics, look_pose, spin_poses, two_rooms
+from ap_mapper.trainer import Trainer
+
+torch.set_num_threads(2)
+ROOMS = two_rooms()
+W, H = 32, 24
+K = intrinsics(W, H, 90.0)
+WEIGHTS = {"rgb": 1.0, "depth": 1.0, "semantic": 3.0, "occupancy": 2.0}
+SPIN_STEPS, LAST_STEPS = 150, 60
+DOOR = look_pose([1.3, 0.0, 1.2], 0.0)
+"""Through the doorway (x = 2) into room B, which no training frame has seen."""
+LAST_BATCH = [look_pose([-1.0, 0.9, 1.2], np.pi + 0.3 * i) for i in range(4)]
+"""The last batch: views of room A's far corner."""
+SEEN = LAST_BATCH[1]
+"""A view the quadrotor has just flown: of surfaces the last batch observed."""
+
+
+def contrast_config(**kw) -> MapperConfig:
+    base = dict(
+        bounds_min=(-2.2, -2.2, -0.2), bounds_max=(6.2, 2.2, 2.7),
+        num_classes=ROOMS.num_classes, train_width=W, train_height=H, train_rays=512,
+        train_samples=16, render_samples=16, hash_log2_table=14, hash_cell_size=0.15,
+        density_hidden=32, head_hidden=16, occ_warmup_steps=32, occ_update_every=8,
+        max_keyframes=40, device="cpu", view_batch=8, min_step=0.05, seed=0,
+    )
+    base.update(kw)
+    return MapperConfig(**base)
+
+
+def scores(cfg: MapperConfig) -> dict[str, np.ndarray]:
+    """Information of (DOOR, SEEN) per modality and weighted, after the two batches."""
+    K2 = intrinsics(2 * W, 2 * H, 90.0)
+    tr = Trainer(cfg)
+    for T in spin_poses([-0.2, 0.0, 1.2], 8, offset=np.pi / 8):
+        tr.add_frame(ROOMS.render(2 * W, 2 * H, K2, T))
+    tr.train(SPIN_STEPS)
+    for T in LAST_BATCH:
+        tr.add_frame(ROOMS.render(2 * W, 2 * H, K2, T))
+    tr.train(LAST_STEPS)
+    info = render_information(tr, np.stack([DOOR, SEEN]), W, H, K)
+    out = {m: info.information(m) for m in MODALITIES}
+    out["total"] = sum(WEIGHTS[m] * out[m] for m in MODALITIES)
+    return out
+
+
+@pytest.fixture(scope="module")
+def new_scores():
+    return scores(contrast_config())
+
+
+def test_doorway_into_unobserved_room_scores_above_a_view_just_flown(new_scores):
+    # Measured (seeds 0-3, 5; bf16 and fp32): total 2.0-2.5 vs 0.6-0.9 nats (ratio 2.35-3.5),
+    # occupancy 0.26-0.28 vs 0.003-0.008. The design before: ratio 1.7-2.9 (colour), and
+    # occupancy 0.014-0.017 vs 0.003-0.008 (seed 0: 1.84 and 0.015, failing both asserts).
+    s = new_scores
+    door, seen = s["total"][0], s["total"][1]
+    assert door > 2.0 * seen, {m: v.round(3).tolist() for m, v in s.items()}
+    occ_door, occ_seen = s["occupancy"][0], s["occupancy"][1]
+    # Members apart in unknown space: a good part of ln 2 per pixel through the doorway;
+    # a flown view's rays end on observed surfaces the members agree on.
+    assert occ_door > 0.15, occ_door
+    assert occ_door > 10.0 * occ_seen, (occ_door, occ_seen)
+
+
+def test_format_1_settings_are_the_old_design():
+    cfg = dataclasses.replace(contrast_config(), **FORMAT_1_SETTINGS)
+    assert (cfg.unknown_space, cfg.render_background, cfg.member_hash, cfg.bootstrap) == (
+        "grid", False, "shared", "redraw"
+    )
