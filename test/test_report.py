@@ -72,7 +72,8 @@ def make_record(with_views=True):
         reconstruction=ReconstructionMetrics(21.5, 0.04, 0.6, 0.7, n_views=8),
         views=views, free_space=TopDownGrid(grid, 0.1, (0.0, 0.0)),
         class_names=("none", "wall", "chair", "bed", "lamp", "tv", "sofa", "plant"),
-        wall_time_s=123.0, stop_reason="rule", collisions=2, extra={"steps_per_s": 12.5, "bad": math.nan},
+        wall_time_s=123.0, stop_reason="rule", collisions=2,
+        extra={"steps_per_s": 12.5, "bad": math.nan},
     )
 
 
