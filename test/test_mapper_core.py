@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from ap_mapper.config import MapperConfig, cpu_has_amx_bf16, resolve_precision
+from ap_mapper.ensemble import Ensemble
 from ap_mapper.errors import MapperError
 from ap_mapper.field import SemanticField
 from ap_mapper.freespace import FREE, OCCUPIED, UNKNOWN, classify_voxels, height_slice
@@ -16,7 +17,17 @@ from ap_mapper.hashgrid import HashGrid
 from ap_mapper.information import view_information
 from ap_mapper.keyframes import Frame, KeyframeStore, downsample_frame
 from ap_mapper.occupancy import ObservedGrid, OccupancyGrid
-from ap_mapper.rendering import Rays, RenderOutput, camera_rays, render_rays, sample_rays
+from ap_mapper.rendering import (
+    Background,
+    Rays,
+    RenderOutput,
+    UnknownPrior,
+    camera_rays,
+    march_rays,
+    render_rays,
+    sample_rays,
+    solid_prior,
+)
 from ap_mapper.synthetic import intrinsics, look_pose
 
 torch.set_num_threads(2)
@@ -49,6 +60,31 @@ def test_hashgrid_continuous_across_cells():
     # but it is not constant: features do change across a cell
     assert (grid(torch.tensor([[0.31, 0.5, 0.5]])) - grid(torch.tensor([[0.39, 0.5, 0.5]])))\
         .abs().max() > 1e-3
+
+
+@pytest.mark.parametrize("log2", [16, 10])  # dense and hashed
+def test_member_hash_designs_differ_and_stay_continuous(log2):
+    from ap_mapper.hashgrid import member_hash_design
+
+    assert member_hash_design(1, 2, False) == member_hash_design(0, 2, True)
+    (p1, o1), (p2, o2) = member_hash_design(1, 3, True), member_hash_design(2, 3, True)
+    assert p1 != p2 and o1 == (1 / 3,) * 3 and o2 == (2 / 3,) * 3
+    base = HashGrid((0, 0, 0), (1, 1, 1), n_features=2, log2_table=log2, cell_size=0.1)
+    other = HashGrid((0, 0, 0), (1, 1, 1), n_features=2, log2_table=log2, cell_size=0.1,
+                     primes=p1, offset=o1)
+    for g in (base, other):
+        torch.nn.init.normal_(g.table)
+    with torch.no_grad():
+        other.table.copy_(base.table)
+    x = torch.rand(64, 3)
+    assert (base(x) - other(x)).abs().max() > 1e-2  # same table, other lattice and hash
+    # The shifted lattice (cell faces at (k - 1/3) * 0.1 m) is continuous across its faces,
+    # elsewhere and at the bounds.
+    for p in (0.0, 0.3, (4 - 1 / 3) * 0.1, 1.0):
+        for eps in (1e-3, 1e-4):
+            a = other(torch.tensor([[max(p - eps, 0.0), 0.52, 0.47]]))
+            b = other(torch.tensor([[min(p + eps, 1.0), 0.52, 0.47]]))
+            assert (a - b).abs().max() < 60 * eps
 
 
 def test_hashgrid_is_trainable():
@@ -137,6 +173,88 @@ def test_early_termination_and_optical_axis_depth():
     assert torch.allclose(out.depth, torch.full_like(out.depth, 1.02), atol=0.02)
     # early termination: the coarse march stops sampling well before x = 5
     assert samples.t[samples.valid].max() < 2.5
+
+
+def _slab_rays(n=4):
+    return Rays(torch.zeros(n, 3), torch.tensor([[1.0, 0, 0]]).repeat(n, 1), torch.ones(n))
+
+
+def test_background_term_closes_the_ray_distribution():
+    field = SlabField(1.0, 2.0, 3.0)  # opacity 1 - e^-3 = 0.95
+    grid = OccupancyGrid((-1, -1, -1), (6, 1, 1), 0.2, ref_step=0.01)
+    grid.update(lambda x: field.density(x)[0], warmup=True, n_cells=10**6)
+    rays = _slab_rays()
+    s = sample_rays(rays, grid, n_samples=256, min_step=0.001, near=0.05, far=10.0)
+    closed = render_rays(field, rays, s, transmittance_eps=1e-6, compact=True)
+    bg = Background(10.0, 9.0)
+    out = render_rays(field, rays, s, transmittance_eps=1e-6, compact=True, background=bg)
+    rest = 1.0 - closed.opacity
+    assert torch.allclose(out.opacity, closed.opacity)  # termination before far: unchanged
+    assert torch.allclose(out.depth, closed.depth + rest * 10.0, rtol=1e-4)
+    # variance of the closed distribution: the field's second moment plus the background's
+    second = closed.depth_var + closed.depth**2 * (2 - closed.opacity)  # sum_i w_i d_i^2
+    expected = second + rest * (100.0 + 9.0) - out.depth**2
+    assert torch.allclose(out.depth_var, expected, rtol=1e-3)
+    assert torch.allclose(out.rgb, closed.rgb + rest[:, None] * 0.5, atol=1e-5)
+    assert torch.allclose(out.semantic.sum(-1), torch.ones(4), atol=1e-5)
+    with pytest.raises(MapperError, match="compact"):
+        render_rays(field, rays, s, compact=False, background=bg)
+
+
+def test_unknown_prior_members_from_transparent_to_wall():
+    field = SlabField(1.0, 2.0, 3.0)
+    grid = OccupancyGrid((-1, -1, -1), (6, 1, 1), 0.2, ref_step=0.01)
+    grid.update(lambda x: field.density(x)[0], warmup=True, n_cells=10**6)
+    rays = _slab_rays()
+    m = march_rays(rays, grid, near=0.05, far=10.0)
+    x = rays.origins[:, None, 0] + m.seg_lo  # segment start, x along the ray
+    unknown = (x >= 3.0) & (m.seg_len > 0)  # never observed beyond x = 3
+    bg = Background(10.0, 9.0)
+    s0 = sample_rays(rays, grid, n_samples=256, min_step=0.001, near=0.05, far=10.0, march=m,
+                     exclude=unknown)
+    transparent = render_rays(field, rays, s0, transmittance_eps=1e-6, compact=True,
+                              background=bg)
+    prior, exclude = solid_prior(m.seg_lo, m.seg_len, unknown)
+    assert torch.allclose(prior.wall, torch.full((4,), 3.05))  # first unknown segment
+    s1 = sample_rays(rays, grid, n_samples=256, min_step=0.001, near=0.05, far=10.0, march=m,
+                     exclude=exclude)
+    assert (s1.t[s1.valid] < 3.05).all()  # nothing sampled behind the wall
+    wall = render_rays(field, rays, s1, transmittance_eps=1e-6, compact=True, background=bg,
+                       prior=prior)
+    half = render_rays(field, rays, s0, transmittance_eps=1e-6, compact=True, background=bg,
+                       prior=UnknownPrior(m.seg_lo, m.seg_len, unknown, -math.log(0.5) / 0.2))
+    o = 1 - math.exp(-3.0)
+    assert torch.allclose(transparent.opacity, torch.full((4,), o), rtol=1e-3)
+    assert torch.allclose(wall.opacity, torch.ones(4))
+    assert o < float(half.opacity[0]) < 1.0
+    rest = 1 - float(transparent.opacity[0])
+    d_field = float(transparent.depth[0]) - rest * 10.0
+    assert abs(float(wall.depth[0]) - (d_field + rest * 3.05)) < 1e-3
+    assert float(wall.depth[0]) < float(half.depth[0]) < float(transparent.depth[0])
+    # what ends in unknown space has the unknown colour
+    assert torch.allclose(wall.rgb[:, 1], torch.full((4,), rest * 0.5), atol=1e-4)
+
+
+def test_prior_densities_span_transparent_to_solid():
+    for widths, expected in (((1.0, 0.5), [0.0, math.inf]),
+                             ((1.0, 1.0, 1.0), [0.0, math.log(2) / 0.2, math.inf])):
+        ens = Ensemble(MapperConfig(member_widths=widths, hash_log2_table=10, device="cpu",
+                                    density_hidden=8, head_hidden=8))
+        got = [ens.prior_density(k) for k in range(len(widths))]
+        assert got[0] == 0.0 and math.isinf(got[-1])
+        assert np.allclose(got[1:-1], expected[1:-1])
+
+
+def test_observed_closing_fills_holes_not_the_frontier():
+    g = ObservedGrid((0, 0, 0), (2, 2, 2), 0.2)
+    m = torch.zeros(g.shape, dtype=torch.bool)
+    m[2:8, 2:8, 2:8] = True
+    m[5, 5, 5] = m[3, 4, 2] = False  # holes, one on the face of the observed block
+    g.observed.copy_(m.reshape(-1))
+    closed = g.closed(1).reshape(g.shape)
+    assert closed[5, 5, 5] and closed[3, 4, 2]
+    assert int(closed.sum()) == 6**3  # the frontier stays where it was
+    assert torch.equal(g.closed(0), g.observed)
 
 
 # ------------------------------------------------------------------ entropies

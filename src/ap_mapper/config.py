@@ -69,15 +69,17 @@ class MapperConfig:
     """'shared': one hash design (Instant-NGP's primes, no offset) for all members;
     'independent': each member's hash grid has its own spatial-hash primes and its lattice
     shifted by k / M of a cell per axis, so the members' collisions and interpolation errors
-    differ. Measured (bench_information): 'independent' raises the information of views of
-    seen surfaces (0.70 -> 0.76 nats one iteration after, 0.93 -> 1.05 long after) and barely
-    that of unknown space (2.78 -> 2.85, which the unknown-space prior sets), so it is off."""
+    differ. Measured (bench_information --quick, weighted nats): 'independent' raises the
+    information of views of surfaces seen one iteration before (0.71 -> 0.91) and long
+    before (0.90 -> 1.04) about as much as that of views into unknown space (2.76 -> 2.94,
+    which the unknown-space prior sets): the contrast falls (3.9 -> 3.2), so it is off."""
     bootstrap: str = "redraw"
     """'redraw': every member's multinomial resample of all keyframes is redrawn at every
     arrival; 'fixed': each keyframe gets a Poisson(1) weight per member when it arrives
-    (redrawn only if every member drew 0), never changed afterwards. Measured: 'fixed' raised
-    the information of views seen one iteration before (0.87 -> 1.27 nats two iterations into
-    the run) and the depth error (0.27 -> 0.34 m^2) without raising that of unknown space."""
+    (redrawn only if every member drew 0), never changed afterwards. Measured: 'fixed' raises
+    the information of views seen one iteration before (0.71 -> 0.97 nats) but not that of
+    unknown space (2.76 -> 2.79), lowers PSNR (22.5 -> 22.1 dB) and left 17 instead of 7
+    free cells of the planner's slice within 0.1 m of a surface, so it is off."""
     train_rays: int = 1024
     """Rays per training step and member."""
     train_samples: int = 12
@@ -98,8 +100,9 @@ class MapperConfig:
     transmittance_eps: float = 1e-3
     """Early termination: samples after the transmittance fell below this get no weight."""
     unknown_space: str = "prior"
-    """What a member renders in never-observed voxels (the observed grid) at render time;
-    training never reaches them. 'prior': member k of M renders them with opacity
+    """What a member renders in never-observed voxels (the observed grid) in the information
+    renders (render_information, the uncertainty image; training never reaches them, images
+    and evaluation render the fields alone). 'prior': member k of M renders them with opacity
     k / (M - 1) across one voxel (member 0 sees through unknown space, the last one finds it
     solid) and an unknown colour and class (uniform), instead of its own extrapolation, so the
     members disagree exactly where nothing was observed; the fields are sampled only in
@@ -109,14 +112,15 @@ class MapperConfig:
     unknown_closing: int = 1
     """Voxels of morphological closing of the observed mask before the 'prior' applies: the
     depth rays that mark voxels observed (every observed_stride-th pixel) leave holes of a
-    voxel between them at a distance (5 % of the voxels every pixel would have observed in
+    voxel between them at a distance (1-6 % of the voxels every pixel would have observed in
     the default profile); a hole in a seen wall would otherwise count as unknown (0 = the
     raw mask). Rendering only; the planner's free space uses the raw mask."""
     render_background: bool = True
-    """Rendering composites what is left of a ray's transmittance at `far` with a background:
-    depth `far` with variance background_depth_var, colour 0.5 with variance 1/12 per channel
-    (uniform on [0, 1]), uniform classes; so a transparent ray is an unknown observation, not a
-    confident black pixel at depth 0. Training keeps the black, weight-only composite."""
+    """Information renders composite what is left of a ray's transmittance at `far` with a
+    background: depth `far` with variance background_depth_var, colour 0.5 with variance 1/12
+    per channel (uniform on [0, 1]), uniform classes; so a transparent ray is an unknown
+    observation, not a confident black pixel at depth 0 with classes renormalised from a trace
+    of fog. Training, images and evaluation keep the black, weight-only composite."""
     background_depth_var: float = 9.0
     """Depth variance of the background term, m^2 (3 m standard deviation)."""
     lr_grid: float = 1e-2
