@@ -25,24 +25,12 @@ Run::
 
     .venv/bin/python benchmarks/core_explore.py --scenes 0 1 2 --planners frontier frequency
     .venv/bin/python benchmarks/core_explore.py --scenes 0 --size 8x12 --iterations 40 -v
-    .venv/bin/python benchmarks/core_explore.py --scenes office:0 ring:0 --fix recommended
+    .venv/bin/python benchmarks/core_explore.py --scenes office:0 ring:0 --margin-cells 2
 
 ``--scenes`` takes generator seeds (``--size WxD`` sets the apartment) or any ``load_scene``
-spec (``office:0``, ``loft:0``, ``ring:0``, a mesh). ``--fix`` swaps in corrected copies of
-planner functions (monkeypatched; ``src/`` is not touched) to test a proposed fix:
-
-* ``none``: the code as it is;
-* ``unknown-margin`` / ``unknown-margin4``: cells with an unknown 8- (4-) neighbour are not
-  traversable; frontier goals set back by two cells;
-* ``nonfree-margin``: cells with any unknown *or occupied* 8-neighbour are not traversable
-  (on top of the occupied dilation); frontier goals set back;
-* ``start-prefix``: only the leading samples before the first traversable one are exempt
-  near the start (and only in known-free cells or the start cell);
-* ``recommended``: ``nonfree-margin`` + frontier clusters grown by two cells + ``start-prefix``;
-  ``recommended-wide``: the same with two cells of margin around unknown space.
-
-The frequency goal draw is floored against its ``ValueError`` (see
-:func:`frequency_distribution_floored`) unless ``--frequency-crash``. ``--json PATH`` writes
+spec (``office:0``, ``loft:0``, ``ring:0``, a mesh). ``--margin-cells N`` overrides the
+planning grid's margin around space not known free (``GridConfig.margin_cells``; 0 restores
+the design that collided, see docs/design-notes.md). ``--json PATH`` writes
 every record; ``-v`` prints every iteration.
 """
 
@@ -54,14 +42,12 @@ import json
 import math
 import sys
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
-from scipy import ndimage
 from trimesh.triangles import closest_point
 
 import ap_planner.baselines as baselines_mod
@@ -185,7 +171,7 @@ class RunResult:
 
     scene: str
     planner: str
-    fix: str
+    variant: str
     iterations: list[IterationLog] = field(default_factory=list)
     collisions: list[Collision] = field(default_factory=list)
     distance: float = 0.0
@@ -406,6 +392,7 @@ class CoreExplorer:
         seed: int = 0,
         max_iterations: int | None = None,
         verbose: bool = False,
+        margin_cells: int | None = None,
     ) -> None:
         prof = load_profile(profile)
         spec = str(scene_spec)
@@ -421,6 +408,8 @@ class CoreExplorer:
         plan_kw.update(planner=planner, seed=seed)
         if max_iterations is not None:
             plan_kw["max_iterations"] = max_iterations
+        if margin_cells is not None:
+            plan_kw["margin_cells"] = margin_cells
         self.cfg = PlannerConfig(**plan_kw)
         self.flight = FlightConfig(
             camera_rate_hz=self.sim.camera_rate_hz,
@@ -544,208 +533,9 @@ class CoreExplorer:
         return float(known.mean())
 
 
-# ---------------------------------------------------------------------------- fixes
-
-
-_ORIGINAL = {
-    "build_planning_grid": baselines_mod.build_planning_grid,
-    "frontier_mask": baselines_mod.frontier_mask,
-    "frontier_clusters": baselines_mod.frontier_clusters,
-}
-
-
-def unknown_margin_grid(structure: np.ndarray):
-    """A copy of ``build_planning_grid`` that also keeps cells next to unknown space out.
-
-    Traversable = known free, clear of the dilated occupied cells (unchanged) **and** not
-    within ``structure`` of an unknown cell. With a 3x3 square every point of a traversable
-    cell is at least one cell (0.2 m) from unknown space, more than the body radius, so an
-    unseen surface in unknown space (or reaching just past its boundary into a cell seen free)
-    cannot be touched by a trajectory whose samples stay in traversable cells.
-    """
-
-    def build(grid, config=None):
-        pg = _ORIGINAL["build_planning_grid"](grid, config)
-        if not pg.unknown.any():
-            return pg
-        near_unknown = ndimage.binary_dilation(pg.unknown, structure=structure)
-        return dataclasses.replace(pg, traversable=pg.traversable & ~near_unknown)
-
-    return build
-
-
-def frontier_clusters_setback(reach: int = 2):
-    """``frontier_clusters`` whose kept clusters are grown by ``reach`` cells (Chebyshev).
-
-    The frontier cells touch unknown space, so with a margin around unknown space they are
-    never traversable; ``BaselinePlanner.plan`` intersects the reachable traversable cells
-    with ``labels > 0``, so growing the labels makes the goal the nearest traversable cell
-    within ``reach`` cells of a frontier (which stays in view from there). Small clusters
-    are dropped before growing, as before.
-    """
-
-    def clusters(mask, min_cells=1):
-        labels, n = _ORIGINAL["frontier_clusters"](mask, min_cells)
-        if n == 0:
-            return labels, n
-        grown = ndimage.grey_dilation(labels, footprint=np.ones((2 * reach + 1,) * 2, bool))
-        return np.where(labels > 0, labels, grown).astype(np.int32), n
-
-    return clusters
-
-
-def frontier_mask_setback(reach: int = 2):
-    """Frontier goals one step back: known-free cells within ``reach`` cells of a frontier.
-
-    The frontier cells themselves touch unknown space, so with the unknown margin they are
-    never traversable; the goal becomes the nearest traversable cell next to the frontier
-    (the frontier stays in view from there).
-    """
-
-    def mask(data):
-        f = _ORIGINAL["frontier_mask"](data)
-        near = ndimage.binary_dilation(f, structure=np.ones((2 * reach + 1,) * 2, bool))
-        return near & (np.asarray(data) == 0)
-
-    return mask
-
-
-def untraversable_times_prefix(traj, grid, start_xy, clearance):
-    """Copy of ``ap_planner.planner.untraversable_times`` with a narrower start exemption.
-
-    The original exempts *every* sample within ``clearance`` (0.6 m) of the start, so a
-    min-snap curve that bulges backwards from a body at rest (seen: 0.47 m into a wall from
-    a start 0.41 m from it) passes the check. Here only the leading run of samples before the
-    first traversable one is exempt (the body leaving the inflation margin it stopped in),
-    and only in known-free cells or the start's own cell.
-    """
-    duration = traj.path_duration
-    if duration <= 0:
-        return np.zeros(0)
-    peak = max(float(np.abs(traj.sample(np.linspace(0, duration, 50)).velocity).max()), 1e-3)
-    n = int(np.ceil(duration * peak / 0.02)) + 2
-    t = np.linspace(0.0, duration, n)
-    xy = traj.sample(t).position[:, :2]
-    rc = grid.world_to_cell(xy)
-    inside = grid.inside(rc)
-    ok = np.zeros(len(xy), dtype=bool)
-    ok[inside] = grid.traversable[rc[inside, 0], rc[inside, 1]]
-    lead = np.zeros(len(xy), dtype=bool)
-    lead[: int(np.argmax(ok)) if ok.any() else len(ok)] = True
-    free = np.zeros(len(xy), dtype=bool)
-    free[inside] = grid.free[rc[inside, 0], rc[inside, 1]]
-    start_cell = grid.world_to_cell(np.asarray(start_xy, dtype=np.float64)[:2])
-    free |= np.all(rc == start_cell[None, :], axis=1)
-    near = np.linalg.norm(xy - np.asarray(start_xy, dtype=np.float64)[:2], axis=1) <= clearance
-    ok |= lead & near & free
-    return t[~ok]
-
-
-def frequency_distribution_floored(counts, beta):
-    """``frequency_distribution`` with its probabilities floored at the smallest normal float.
-
-    ``BaselinePlanner.plan`` draws the whole goal order with ``rng.choice(G, size=G,
-    replace=False, p=probs)``, which raises ``ValueError: Fewer non-zero entries in p than
-    size`` once ``exp(-beta (c_i - c_min))`` underflows to 0 (a seen-count gap above ~745,
-    reached after a few dozen iterations, or after 6 in the open-plan ``loft``). In the node
-    that ValueError is not caught (only PlannerError is) and kills the planner. The floor
-    changes nothing where no probability underflows.
-    """
-    p = _ORIGINAL["frequency_distribution"](counts, beta)
-    return np.maximum(p, np.finfo(np.float64).tiny)
-
-
-_ORIGINAL["frequency_distribution"] = baselines_mod.frequency_distribution
-
-FIXES: dict[str, Callable[[], None]] = {}
-
-
-def _fix(name: str):
-    def deco(fn):
-        FIXES[name] = fn
-        return fn
-    return deco
-
-
-@_fix("none")
-def _no_fix() -> None:
-    pass
-
-
-@_fix("unknown-margin")
-def _fix_unknown_margin() -> None:
-    """Cells touching unknown space (8-neighbourhood) are not traversable; frontier goals are
-    the traversable cells within two cells of a frontier."""
-    baselines_mod.build_planning_grid = unknown_margin_grid(np.ones((3, 3), bool))
-    planner_mod.build_planning_grid = baselines_mod.build_planning_grid
-    baselines_mod.frontier_mask = frontier_mask_setback(2)
-
-
-@_fix("nonfree-margin")
-def _fix_nonfree_margin() -> None:
-    """Cells with any unknown or occupied 8-neighbour are not traversable (on top of the
-    occupied dilation); frontier goals set back as in ``unknown-margin``."""
-
-    def build(grid, config=None):
-        pg = _ORIGINAL["build_planning_grid"](grid, config)
-        near = ndimage.binary_dilation(~pg.free, structure=np.ones((3, 3), bool))
-        return dataclasses.replace(pg, traversable=pg.traversable & ~near)
-
-    baselines_mod.build_planning_grid = build
-    planner_mod.build_planning_grid = build
-    baselines_mod.frontier_mask = frontier_mask_setback(2)
-
-
-@_fix("start-prefix")
-def _fix_start_prefix() -> None:
-    """Only the start exemption narrowed (see :func:`untraversable_times_prefix`)."""
-    planner_mod.untraversable_times = untraversable_times_prefix
-
-
-@_fix("recommended")
-def _fix_recommended() -> None:
-    """Known-free 8-neighbourhood for traversable cells, frontier clusters grown by two cells
-    (cluster, then grow), the narrower start exemption."""
-    _fix_nonfree_margin()
-    baselines_mod.frontier_mask = _ORIGINAL["frontier_mask"]
-    baselines_mod.frontier_clusters = frontier_clusters_setback(2)
-    _fix_start_prefix()
-
-
-@_fix("recommended-wide")
-def _fix_recommended_wide() -> None:
-    """``recommended`` with two cells (5x5) of margin around unknown space (one around
-    occupied), frontier clusters grown by three cells."""
-
-    def build(grid, config=None):
-        pg = _ORIGINAL["build_planning_grid"](grid, config)
-        near = ndimage.binary_dilation(~pg.free, structure=np.ones((3, 3), bool))
-        if pg.unknown.any():
-            near |= ndimage.binary_dilation(pg.unknown, structure=np.ones((5, 5), bool))
-        return dataclasses.replace(pg, traversable=pg.traversable & ~near)
-
-    baselines_mod.build_planning_grid = build
-    planner_mod.build_planning_grid = build
-    baselines_mod.frontier_clusters = frontier_clusters_setback(3)
-    _fix_start_prefix()
-
-
-@_fix("unknown-margin4")
-def _fix_unknown_margin4() -> None:
-    """Unknown margin over the 4-neighbourhood only (diagonal cells stay traversable)."""
-    baselines_mod.build_planning_grid = unknown_margin_grid(
-        ndimage.generate_binary_structure(2, 1)
-    )
-    planner_mod.build_planning_grid = baselines_mod.build_planning_grid
-    baselines_mod.frontier_mask = frontier_mask_setback(2)
-
-
-# ---------------------------------------------------------------------------- CLI
-
-
 def summarize(results: list[RunResult]) -> str:
     """Per-run table, collision causes and stall statistics."""
-    lines = ["scene        planner    fix                 iters  coll  spins  runs(len)"
+    lines = ["scene        planner    variant             iters  coll  spins  runs(len)"
              "          dist m  cover  wall s  stop"]
     causes: dict[str, int] = {}
     warns: dict[str, int] = {}
@@ -753,7 +543,7 @@ def summarize(results: list[RunResult]) -> str:
         runs = r.spin_runs()
         n_spin = sum(it.spin for it in r.iterations)
         lines.append(
-            f"{r.scene:12s} {r.planner:10s} {r.fix:18s} {len(r.iterations):5d} "
+            f"{r.scene:12s} {r.planner:10s} {r.variant:18s} {len(r.iterations):5d} "
             f"{len(r.collisions):5d} {n_spin:6d}  {str(runs)[:18]:18s} {r.distance:7.1f} "
             f"{r.coverage:6.3f} {r.wall_s:7.1f}  {r.terminated}"
         )
@@ -796,26 +586,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--size", default="", help="apartment WxD in metres, e.g. 8x12 (seeds)")
     ap.add_argument("--profile", default="default")
     ap.add_argument("--seed", type=int, default=0, help="planner seed")
-    ap.add_argument("--fix", default="none", choices=sorted(FIXES))
+    ap.add_argument("--margin-cells", type=int, default=None,
+                    help="planning-grid margin around space not known free (default: config)")
     ap.add_argument("--json", default="", help="write all records here")
-    ap.add_argument("--frequency-crash", action="store_true",
-                    help="keep the frequency goal draw's ValueError (default: floored)")
     ap.add_argument("-v", "--verbose", action="store_true")
     args = ap.parse_args(argv)
     apartment = None
     if args.size:
         w, d = (float(v) for v in args.size.lower().split("x"))
         apartment = ApartmentConfig(width=w, depth=d)
-    FIXES[args.fix]()
-    if not args.frequency_crash:
-        baselines_mod.frequency_distribution = frequency_distribution_floored
+    variant = "default" if args.margin_cells is None else f"margin {args.margin_cells}"
     results = []
     for s in args.scenes:
         for p in args.planners:
-            print(f"== scene {s} {args.size} planner {p} fix {args.fix}", flush=True)
+            print(f"== scene {s} {args.size} planner {p} {variant}", flush=True)
             ex = CoreExplorer(s, p, profile=args.profile, apartment=apartment, seed=args.seed,
-                              max_iterations=args.iterations, verbose=args.verbose)
-            ex.result.fix = args.fix
+                              max_iterations=args.iterations, verbose=args.verbose,
+                              margin_cells=args.margin_cells)
+            ex.result.variant = variant
             r = ex.run()
             results.append(r)
             for c in r.collisions:

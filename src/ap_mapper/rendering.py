@@ -491,20 +491,36 @@ def render_rays(
     color = torch.zeros(r, 3, device=dev)
     rgb_var = torch.zeros(r, 3, device=dev)
     acc = torch.zeros(r, c, device=dev)
-    if evaluated:
-        # Heads only where the weight counts; accumulate per ray without (R, S, C) tensors.
-        ri = torch.cat([e[0] for e in evaluated])
-        si = torch.cat([e[1] for e in evaluated])
-        geo = torch.cat([e[2] for e in evaluated])
-        wk = w[ri, si]
-        keep = wk > 0
-        ri, si, wk = ri[keep], si[keep], wk[keep]
-        if ri.numel() > 0:
-            rgb_k, logits_k = field.heads(geo[keep], rays.directions[ri])
-            color.index_add_(0, ri, wk[:, None] * rgb_k)
-            rgb_var.index_add_(0, ri, wk[:, None] * (rgb_k - color[ri]) ** 2)
-            acc.index_add_(0, ri, wk[:, None] * torch.softmax(logits_k, dim=-1))
+    heads = _weighted_heads(field, rays, w, evaluated)
+    if heads is not None:
+        ri, wk, rgb_k, probs_k = heads
+        color.index_add_(0, ri, wk[:, None] * rgb_k)
+        rgb_var.index_add_(0, ri, wk[:, None] * (rgb_k - color[ri]) ** 2)
+        acc.index_add_(0, ri, wk[:, None] * probs_k)
     return _finish(w, depth_samples, color, rgb_var, acc)
+
+
+def _weighted_heads(
+    field: Field, rays: Rays, w: Tensor, evaluated: list[tuple[Tensor, Tensor, Tensor]]
+) -> tuple[Tensor, Tensor, Tensor, Tensor] | None:
+    """Heads only where the weight counts (accumulated per ray without (R, S, C) tensors).
+
+    Returns:
+        ray index (K,), weight (K,), colour (K, 3) and class probabilities (K, C) of the
+        evaluated samples with a positive weight; None when there are none.
+    """
+    if not evaluated:
+        return None
+    ri = torch.cat([e[0] for e in evaluated])
+    si = torch.cat([e[1] for e in evaluated])
+    geo = torch.cat([e[2] for e in evaluated])
+    wk = w[ri, si]
+    keep = wk > 0
+    ri, wk = ri[keep], wk[keep]
+    if ri.numel() == 0:
+        return None
+    rgb_k, logits_k = field.heads(geo[keep], rays.directions[ri])
+    return ri, wk, rgb_k, torch.softmax(logits_k, dim=-1)
 
 
 def _render_open(
@@ -530,18 +546,12 @@ def _render_open(
     color = torch.zeros(r, 3, device=dev)
     color2 = torch.zeros(r, 3, device=dev)
     acc = torch.zeros(r, c, device=dev)
-    if evaluated:
-        ri = torch.cat([e[0] for e in evaluated])
-        si = torch.cat([e[1] for e in evaluated])
-        geo = torch.cat([e[2] for e in evaluated])
-        wk = w[ri, si]
-        keep = wk > 0
-        ri, si, wk = ri[keep], si[keep], wk[keep]
-        if ri.numel() > 0:
-            rgb_k, logits_k = field.heads(geo[keep], rays.directions[ri])
-            color.index_add_(0, ri, wk[:, None] * rgb_k)
-            color2.index_add_(0, ri, wk[:, None] * rgb_k * rgb_k)
-            acc.index_add_(0, ri, wk[:, None] * torch.softmax(logits_k, dim=-1))
+    heads = _weighted_heads(field, rays, w, evaluated)
+    if heads is not None:
+        ri, wk, rgb_k, probs_k = heads
+        color.index_add_(0, ri, wk[:, None] * rgb_k)
+        color2.index_add_(0, ri, wk[:, None] * rgb_k * rgb_k)
+        acc.index_add_(0, ri, wk[:, None] * probs_k)
     w_field = w.sum(dim=1)
     depth = (w * depth_samples).sum(dim=1)
     depth2 = (w * depth_samples * depth_samples).sum(dim=1)
