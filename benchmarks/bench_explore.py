@@ -194,6 +194,44 @@ def planner_summary(runs: Sequence[RunResult], budgets: dict[str, float]) -> tup
     return text, summary
 
 
+def information_trend(run: RunResult) -> dict[str, float]:
+    """The chosen candidate's information and the flown reference's, early and late.
+
+    ``early``/``late``: means over the first and last third of the planned iterations (at
+    least one each) of ``best_pi`` and of ``best_pi - reference_pi``; ``above``: the share of
+    iterations whose best candidate scored above the best flown group.
+    """
+    rows = [r for r in run.iterations
+            if r.iteration > 0 and math.isfinite(r.best_pi) and math.isfinite(r.reference_pi)]
+    if not rows:
+        return {k: math.nan for k in ("best_early", "best_late", "excess_early",
+                                      "excess_late", "above")}
+    k = max(1, len(rows) // 3)
+    best = np.array([r.best_pi for r in rows])
+    excess = best - np.array([r.reference_pi for r in rows])
+    return {"best_early": float(best[:k].mean()), "best_late": float(best[-k:].mean()),
+            "excess_early": float(excess[:k].mean()), "excess_late": float(excess[-k:].mean()),
+            "above": float(np.mean(excess > 0))}
+
+
+def information_table(runs: Sequence[RunResult]) -> str:
+    """Per PI run: does the chosen information fall, and do flown views score below it?"""
+    lines = [
+        "| scene | seed | best early | best late | excess early | excess late | "
+        "best > flown |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in _order(runs):
+        if r.planner != "pi":
+            continue
+        t = information_trend(r)
+        lines.append(
+            f"| {r.scene} | {r.seed} | {t['best_early']:.2f} | {t['best_late']:.2f} | "
+            f"{t['excess_early']:.2f} | {t['excess_late']:.2f} | {100 * t['above']:.0f} % |"
+        )
+    return "\n".join(lines)
+
+
 def timing_table(runs: Sequence[RunResult]) -> str:
     """Mean wall time per planning iteration, split."""
     lines = [
@@ -352,6 +390,8 @@ def main(argv: Sequence[str] | None = None) -> int:
               f"{o['distance_visible_m']:.1f} m; budget {budgets[s]:.1f} m")
     print("\nRuns\n\n" + run_table(runs, budgets, oracle) + "\n")
     print("Per planner (mean ± std over scenes and seeds)\n\n" + summary_text + "\n")
+    print("PI information, first vs last third of the iterations (nats; excess = best "
+          "candidate minus best flown group)\n\n" + information_table(runs) + "\n")
     print("Wall time per planning iteration (mean)\n\n" + timing_table(runs) + "\n")
     print("Planner comparison (launch_scripts.compare)\n\n" + format_table(comparison) + "\n")
     (out / "bench.json").write_text(json.dumps({
@@ -364,6 +404,7 @@ def main(argv: Sequence[str] | None = None) -> int:
              "objects_total": r.objects_total, "distance_m": r.distance_m,
              "iterations": len(r.iterations), "wall_time_s": r.wall_time_s,
              "stop_reason": r.stop_reason, "collisions": r.collisions,
+             "information": information_trend(r),
              "time_per_iteration_s": {k: (v if math.isfinite(v) else None)
                                       for k, v in time_split(r).items()}}
             for r in runs

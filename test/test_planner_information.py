@@ -304,3 +304,42 @@ def test_relative_termination_follows_the_runs_own_scale():
     assert not Termination(threshold=0.0, patience=2).update(2.0)  # absolute rule: never
     with pytest.raises(PlannerError, match="relative"):
         Termination(relative=1.0)
+
+
+class NoisyFloorEnsemble:
+    """Covered scene: every view's information is a floor plus independent per-view noise."""
+
+    def __init__(self, floor, noise, seed=0):
+        self.floor, self.noise = floor, noise
+        self.rng = np.random.default_rng(seed)
+
+    def __call__(self, T):
+        n = len(T)
+        cond = np.zeros((n, 4))
+        info = self.floor + self.noise * self.rng.standard_normal((n, 4))
+        return ViewEntropies(cond + np.maximum(info, 0.0), cond)
+
+
+def test_reference_groups_cancel_the_best_of_n_bias():
+    # No view is better than a flown one, but the best of 10 candidates of 4 noisy views
+    # beats the mean of the flown views by the order statistic; against the best of 10
+    # flown groups of 4 it does not.
+    cfg = PlannerConfig(n_candidates=10, n_views=4, threshold=0.0, seed=3)
+    grouped = PIPlanner(dataclasses.replace(cfg, reference_views=40))
+    start = np.array([0.0, 0.0, 1.5])
+    ens = NoisyFloorEnsemble(floor=0.3, noise=0.1)
+    excess, versus_mean = [], []
+    for _ in range(12):
+        proposal = grouped.propose(_room(), start, 0.0)
+        if sum(len(v) for v in grouped.flown_views) > 4:
+            assert len(proposal.reference) == 40  # 10 windows of 4 consecutive views
+        ref_ent = ens(proposal.reference) if len(proposal.reference) else None
+        rec = grouped.choose(proposal, ens(proposal.all_views()), ref_ent)
+        start = rec.chosen_candidate.goal
+        if math.isfinite(rec.reference_pi):
+            excess.append(rec.best_pi - rec.reference_pi)
+            mean_ref = score_candidates(ref_ent, 1, grouped.information).total[0]
+            versus_mean.append(rec.best_pi - mean_ref)
+    assert len(excess) >= 10
+    assert np.mean(versus_mean) > 0.15  # the old comparison: best of 10 against a mean
+    assert abs(np.mean(excess)) < 0.1 * np.mean(versus_mean) + 0.02

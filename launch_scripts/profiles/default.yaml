@@ -41,7 +41,7 @@ planner:
   # ~0.15 after (docs/design-notes.md).
   threshold: 0.25
   patience: 5
-  reference_views: 24
+  reference_views: 80  # 10 flown groups of n_views, compared best against best
   wait_train_steps: 60
   initial_train_steps: 250
   min_goal_distance: 1.0

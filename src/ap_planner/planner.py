@@ -39,7 +39,6 @@ from .information import (
     Termination,
     ViewEntropies,
     score_candidates,
-    score_views,
 )
 from .minsnap import Trajectory, solve_min_snap
 from .progress import ProgressGuard
@@ -450,13 +449,30 @@ class PIPlanner:
         """(3,) goals of the trajectories chosen so far, m."""
 
     def reference_views(self) -> npt.NDArray[np.float64]:
-        """(R, 4, 4) up to ``reference_views`` views drawn from the flown trajectories."""
-        n = self.information.reference_views
+        """(G * M, 4, 4) already-flown views: G pseudo-candidates of M = ``n_views`` views.
+
+        Each group is a window of M consecutive views of the flown path (the views of the
+        chosen trajectories in flight order), so it looks like a candidate trajectory's
+        views; G = ``reference_views // n_views`` (at least 1). Scored like candidates and
+        compared best against best (:meth:`choose`), the maximum over candidates no longer
+        biases the excess upwards. With fewer than M flown views, all of them are one group.
+        """
+        n, m = self.information.reference_views, self.sampling.n_views
         if n == 0 or not self.flown_views:
             return np.zeros((0, 4, 4))
         flown = np.concatenate(self.flown_views, axis=0)
-        pick = self.rng.choice(len(flown), size=min(n, len(flown)), replace=False)
-        return flown[np.sort(pick)]
+        if len(flown) <= m:
+            return flown.copy()
+        groups = max(1, n // m)
+        starts = self.rng.integers(0, len(flown) - m + 1, size=groups)
+        return np.concatenate([flown[s : s + m] for s in np.sort(starts)], axis=0)
+
+    def reference_score(self, reference: ViewEntropies) -> float:
+        """Score of the best reference group (see :meth:`reference_views`), nats."""
+        m = self.sampling.n_views
+        n = len(reference.marginal)
+        groups = n // m if n >= m and n % m == 0 else 1
+        return float(score_candidates(reference, groups, self.information).total.max())
 
     def propose(self, grid_map: GridLike, start: npt.ArrayLike, yaw0: float) -> CandidateSet:
         """Sample goals and build a candidate trajectory with views for each.
@@ -567,7 +583,7 @@ class PIPlanner:
         totals, chosen = self._discounted(proposal, scores.total)
         ref = math.nan
         if reference is not None and len(reference.marginal) > 0:
-            ref = score_views(reference, self.information)
+            ref = self.reference_score(reference)
         if math.isfinite(ref):
             terminated = self.termination.update(best - ref)
         elif len(proposal.reference):
