@@ -15,8 +15,14 @@ Ctrl-C stops the running exploration cleanly) and prints:
    runs and collisions; PI's AUC½ as a multiple of each baseline's;
 3. per scene: the oracle's distance to 80 % of the objects and each run's 80 %-distance as a
    multiple of it (inf: never reached 80 %);
-4. wall time per planning iteration split into training wait, rendering, planning, flight;
-5. the planner comparison table of :mod:`launch_scripts.compare`.
+4. PI's information early vs late in each run (best candidate, and its excess over the best
+   already-flown group of views) and the termination rule replayed on each PI run's recorded
+   information for the profile's threshold and ``--replay-thresholds`` (where it would have
+   fired, with the share of objects found by then; the rule never changes a choice, so a run
+   with the rule switched off (``threshold: 0``, large ``patience``) flies its whole budget
+   and the replay tells what each threshold would have done);
+5. wall time per planning iteration split into training wait, rendering, planning, flight;
+6. the planner comparison table of :mod:`launch_scripts.compare`.
 
 Run::
 
@@ -232,6 +238,49 @@ def information_table(runs: Sequence[RunResult]) -> str:
     return "\n".join(lines)
 
 
+def replay_rule(run: RunResult, threshold: float, patience: int,
+                relative: float = 0.0) -> dict[str, float]:
+    """Where the termination rule would have fired on a run's recorded information.
+
+    The rule only stops a run (it never changes the choice), so replaying
+    :class:`ap_planner.information.Termination` on the recorded sequence of ``best_pi -
+    reference_pi`` (``best_pi`` where no reference was scored) is what a run with that rule
+    would have done, up to the runs' nondeterminism. Returns the firing ``iteration``,
+    ``distance_m`` and ``found_fraction`` (nan: it never fired).
+    """
+    from ap_planner.information import Termination
+
+    rule = Termination(threshold, patience, relative)
+    for r in run.iterations:
+        if r.iteration == 0 or not math.isfinite(r.best_pi):
+            continue
+        excess = r.best_pi - r.reference_pi if math.isfinite(r.reference_pi) else r.best_pi
+        if rule.update(excess):
+            return {"iteration": float(r.iteration), "distance_m": float(r.distance_m),
+                    "found_fraction": r.objects_found / max(1, run.objects_total)}
+    return {"iteration": math.nan, "distance_m": math.nan, "found_fraction": math.nan}
+
+
+def rule_table(runs: Sequence[RunResult], thresholds: Sequence[float], patience: int,
+               relative: float = 0.0) -> str:
+    """Per PI run: the rule's firing distance and found fraction for each threshold."""
+    head = " | ".join(f"threshold {t:g}" for t in thresholds)
+    lines = [f"| scene | seed | objects at the end | {head} |",
+             "|---|---|---|" + "---|" * len(thresholds)]
+    for r in _order(runs):
+        if r.planner != "pi":
+            continue
+        cells = []
+        for t in thresholds:
+            f = replay_rule(r, t, patience, relative)
+            cells.append("never" if not math.isfinite(f["iteration"]) else
+                         f"{f['distance_m']:.1f} m, {100 * f['found_fraction']:.0f} %")
+        end = r.iterations[-1].objects_found if r.iterations else 0
+        lines.append(f"| {r.scene} | {r.seed} | {end}/{r.objects_total} | "
+                     + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def timing_table(runs: Sequence[RunResult]) -> str:
     """Mean wall time per planning iteration, split."""
     lines = [
@@ -315,6 +364,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="scene specs (family:seed, a seed, or a path)")
     p.add_argument("--planners", nargs="+", default=["pi", "frontier", "frequency"])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="run seeds")
+    p.add_argument("--replay-thresholds", type=float, nargs="*", default=[0.1, 0.25, 0.5],
+                   help="thresholds the termination rule is replayed with on the PI runs")
+    p.add_argument("--rule-profile", default=None,
+                   help="profile whose threshold/patience are replayed (default: --profile)")
     p.add_argument("--out", type=Path, default=None, help="default runs/bench_explore-<time>")
     p.add_argument("--single-process", action="store_true")
     p.add_argument("--max-wall", type=float, default=None, help="seconds per run")
@@ -392,6 +445,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     print("Per planner (mean ± std over scenes and seeds)\n\n" + summary_text + "\n")
     print("PI information, first vs last third of the iterations (nats; excess = best "
           "candidate minus best flown group)\n\n" + information_table(runs) + "\n")
+    pi_params = load_profile(args.rule_profile or args.profile)["planner"]
+    thresholds = sorted({float(pi_params.get("threshold", 0.15)), *args.replay_thresholds})
+    patience = int(pi_params.get("patience", 5))
+    if patience < 100:
+        print(f"Termination rule replayed on the PI runs (patience {patience}; fired at: "
+              "distance, objects found)\n\n"
+              + rule_table(runs, thresholds, patience,
+                           float(pi_params.get("threshold_relative", 0.0))) + "\n")
     print("Wall time per planning iteration (mean)\n\n" + timing_table(runs) + "\n")
     print("Planner comparison (launch_scripts.compare)\n\n" + format_table(comparison) + "\n")
     (out / "bench.json").write_text(json.dumps({

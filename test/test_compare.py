@@ -242,3 +242,32 @@ def test_bench_explore_reports_budget_fractions_and_time_split(grid, capsys):
     assert "| 1 | pi | 0 | 24.0 | 3 | 5 | 5 | 10 |" in out  # 6 m: the 4 m row
     assert "PI AUC½ / frontier AUC½ = " in out and "| pi | 2 |" in out
     assert (grid / "bench.json").exists() and (grid / "bench_explore.png").exists()
+
+
+def test_bench_explore_replays_the_rule_and_the_information_trend():
+    import importlib.util
+    from types import SimpleNamespace
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_explore.py"
+    spec = importlib.util.spec_from_file_location("bench_explore", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    best = [math.nan, 2.0, 1.2, 1.1, 1.3, 1.1, 1.05]
+    ref = [math.nan, math.nan, 1.0, 1.0, 1.0, 1.0, 1.0]  # iteration 1: no flown views yet
+    rows = tuple(
+        SimpleNamespace(iteration=i, best_pi=b, reference_pi=r, distance_m=3.0 * i,
+                        objects_found=2 * i)
+        for i, (b, r) in enumerate(zip(best, ref))
+    )
+    run = SimpleNamespace(iterations=rows, objects_total=20, planner="pi", scene="s", seed=0)
+    # Excess 2.0 (raw best), 0.2, 0.1, 0.3, 0.1, 0.05: low twice in a row first at 3.
+    fired = bench.replay_rule(run, threshold=0.25, patience=2)
+    assert fired == {"iteration": 3.0, "distance_m": 9.0, "found_fraction": 0.3}
+    assert math.isnan(bench.replay_rule(run, threshold=0.25, patience=3)["iteration"])
+    assert bench.replay_rule(run, threshold=0.35, patience=3)["iteration"] == 4.0
+    assert math.isnan(bench.replay_rule(run, threshold=0.05, patience=2)["iteration"])
+    t = bench.information_trend(run)  # 5 rows with a reference: thirds of one row
+    assert t["best_early"] == pytest.approx(1.2) and t["best_late"] == pytest.approx(1.05)
+    assert t["excess_early"] == pytest.approx(0.2) and t["above"] == 1.0
+    table = bench.rule_table([run], [0.05, 0.25], patience=2)
+    assert "| s | 0 | 12/20 | never | 9.0 m, 30 % |" in table

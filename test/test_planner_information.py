@@ -85,7 +85,8 @@ def test_from_render_info_structured_array():
 
 
 def test_planner_prefers_views_into_disagreement():
-    cfg = PlannerConfig(n_candidates=8, n_views=10, seed=3, distance_discount=0.0)
+    cfg = PlannerConfig(n_candidates=8, n_views=10, seed=3, distance_discount=0.0,
+                        distance_cost=0.0)
     planner = PIPlanner(cfg)
     fake = FakeEnsemble(spread=2.0)
     rec = planner.plan(_room(), np.array([-1.5, 0.0, 1.5]), 0.0, fake)
@@ -246,7 +247,7 @@ class LearningEnsemble(FloorEnsemble):
 def test_distance_discount_trades_information_for_metres():
     start = np.array([-2.0, 0.0, 1.5])
     cfg = PlannerConfig(n_candidates=6, n_views=5, seed=2, reference_views=0,
-                        distance_discount=0.0)
+                        distance_discount=0.0, distance_cost=0.0)
     plain = PIPlanner(cfg)
     proposal = plain.propose(_room(), start, 0.0)
     lengths = np.array([c.length for c in proposal.candidates])
@@ -262,6 +263,40 @@ def test_distance_discount_trades_information_for_metres():
     assert rec2.chosen == int(np.argmin(lengths))
     np.testing.assert_allclose(rec2.totals, 7.0 * np.exp(-0.2 * lengths))
     assert rec2.best_pi == pytest.approx(7.0)  # termination sees the undiscounted best
+    costing = PIPlanner(dataclasses.replace(cfg, distance_cost=0.1))
+    rec3 = costing.choose(proposal, flat)
+    assert rec3.chosen == int(np.argmin(lengths))
+    np.testing.assert_allclose(rec3.totals, 7.0 - 0.1 * lengths)
+
+
+def test_distance_cost_ignores_a_floor_of_disagreement_a_discount_does_not():
+    # The farthest candidate adds 0.5 nats over the others; every view also carries a floor
+    # of model mismatch (the same for every candidate). The additive cost picks the far one
+    # whatever the floor; the multiplicative discount picks it only while the floor is small.
+    start = np.array([-2.0, 0.0, 1.5])
+    cfg = PlannerConfig(n_candidates=6, n_views=5, seed=2, reference_views=0,
+                        distance_discount=0.0, distance_cost=0.0)
+    proposal = PIPlanner(cfg).propose(_room(), start, 0.0)
+    lengths = np.array([c.length for c in proposal.candidates])
+    far = int(np.argmax(lengths))
+    n = len(proposal.candidates)
+    extra = lengths[far] - np.min(lengths)
+    assert 0.5 < extra < 4.0  # the gain outweighs 0.1 nats/m of extra path
+    # exp(-0.1 * extra) takes more than the 0.5 gain off a floor f > 0.5 / (e^(0.1 extra) - 1)
+    big = 2.0 * 0.5 / np.expm1(0.1 * extra)
+
+    def ents(floor):
+        gain = np.zeros((n, 5, 4))
+        gain[far] = 0.5 / 7.0  # weighted total +0.5 nats (weights 1, 1, 3, 2)
+        info = (floor / 7.0 + gain).reshape(n * 5, 4)
+        return ViewEntropies(1.0 + info, np.ones((n * 5, 4)))
+
+    costing = PIPlanner(dataclasses.replace(cfg, distance_cost=0.1))
+    discounting = PIPlanner(dataclasses.replace(cfg, distance_discount=0.1))
+    chosen_cost = [costing.choose(proposal, ents(f)).chosen for f in (0.0, big)]
+    chosen_disc = [discounting.choose(proposal, ents(f)).chosen for f in (0.0, big)]
+    assert chosen_cost == [far, far]
+    assert chosen_disc[0] == far and chosen_disc[1] != far
 
 
 def test_mixed_goals_reach_for_unknown_space_and_avoid_earlier_goals():

@@ -135,7 +135,9 @@ def _setup(ros_ctx, **params):
 def test_pi_planner_publishes_valid_trajectory_after_success(ros_ctx):
     from ap_msgs_py.runtime import spin_until
 
-    planner, helper, ex = _setup(ros_ctx, wait_train_steps=50, distance_discount=0.0)
+    planner, helper, ex = _setup(
+        ros_ctx, wait_train_steps=50, distance_discount=0.0, distance_cost=0.0
+    )
     sim = FakeSim(helper)
     mapper = FakeMapper(helper)
     mapper.steps = 10  # not trained enough yet: the planner must wait
@@ -165,7 +167,9 @@ def test_pi_planner_publishes_valid_trajectory_after_success(ros_ctx):
 def test_render_round_splits_into_requests_of_views_per_request(ros_ctx):
     from ap_msgs_py.runtime import spin_until
 
-    planner, helper, ex = _setup(ros_ctx, views_per_request=5, distance_discount=0.0)
+    planner, helper, ex = _setup(
+        ros_ctx, views_per_request=5, distance_discount=0.0, distance_cost=0.0
+    )
     sim = FakeSim(helper)
     mapper = FakeMapper(helper)
     assert spin_until(ex, lambda: len(sim.trajectories) >= 1, 20.0)

@@ -46,9 +46,10 @@ planner:
   initial_train_steps: 250
   min_goal_distance: 1.0
   # Half the goals near unknown space, all away from earlier goals; the choice is by
-  # information discounted by exp(-0.1 / m * path length) (docs/design-notes.md).
+  # information minus 0.02 nats per metre of path (docs/design-notes.md).
   goal_sampling: mixed
-  distance_discount: 0.1
+  distance_discount: 0.0
+  distance_cost: 0.02
   views_per_request: 400  # the mapper's max_views: a round is one request, one snapshot
   render_timeout_s: 30.0
   max_iterations: 40

@@ -40,6 +40,7 @@ planner:
   # The paper's candidates: goals uniform over known free space, chosen by information alone.
   goal_sampling: uniform
   distance_discount: 0.0
+  distance_cost: 0.0
   views_per_request: 400  # the mapper's max_views: a round is one request, one snapshot
   wait_train_steps: 2000
   initial_train_steps: 4000

@@ -291,7 +291,15 @@ class InformationConfig:
     distance_discount: float = 0.0
     """Next-best-view cost, 1/m: a candidate is chosen by ``information * exp(-distance_discount
     * path length)``, so a far goal must be worth its metres (0: information alone, as the
-    paper). Termination tests the undiscounted information."""
+    paper). Termination tests the undiscounted information. A multiplicative discount also
+    shrinks the ensemble's floor of disagreement on seen space (0.7-1.4 nats per view, not
+    information about the scene), so it favours near goals by more than their information
+    warrants; ``distance_cost`` does not."""
+    distance_cost: float = 0.0
+    """Next-best-view cost, nats per metre of path: a candidate is chosen by ``information -
+    distance_cost * path length`` (after ``distance_discount``). The argmax of a difference
+    is unchanged by a constant floor of disagreement, so only the information a candidate
+    adds is traded against its metres (0: information alone, as the paper)."""
 
     def __post_init__(self) -> None:
         if int(self.reference_views) != self.reference_views or self.reference_views < 0:
@@ -306,6 +314,7 @@ class InformationConfig:
             w_occupancy=self.w_occupancy,
             threshold=self.threshold,
             distance_discount=self.distance_discount,
+            distance_cost=self.distance_cost,
         )
         if not 0.0 <= self.threshold_relative < 1.0:
             raise PlannerError(
@@ -451,8 +460,10 @@ class PlannerConfig:
     """Distance to an unknown cell under which a goal counts as near unknown space, m."""
     revisit_radius: float = 1.0
     """pi goals this close to an earlier goal are drawn only when no other is left, m."""
-    distance_discount: float = 0.1
+    distance_discount: float = 0.0
     """pi chooses by information * exp(-distance_discount * path length), 1/m (0: the paper)."""
+    distance_cost: float = 0.02
+    """pi chooses by information - distance_cost * path length, nats/m (0: the paper)."""
     views_per_request: int = 400
     """Views per render request (at most the mapper's max_views): every candidate and reference
     view of a round goes in as few requests as fit, each scored on one model snapshot."""
@@ -576,6 +587,7 @@ class PlannerConfig:
             threshold_relative=self.threshold_relative,
             reference_views=self.reference_views,
             distance_discount=self.distance_discount,
+            distance_cost=self.distance_cost,
         )
 
     def sampling(self) -> SamplingConfig:

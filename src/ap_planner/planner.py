@@ -605,11 +605,12 @@ class PIPlanner:
     def _discounted(
         self, proposal: CandidateSet, total: npt.NDArray[np.float64]
     ) -> tuple[npt.NDArray[np.float64], int]:
-        """(N,) information times ``exp(-distance_discount * path length)`` and its argmax."""
-        lam = self.information.distance_discount
-        if lam > 0:
+        """(N,) ``information * exp(-distance_discount * L) - distance_cost * L`` (L: path
+        length) and its argmax."""
+        lam, cost = self.information.distance_discount, self.information.distance_cost
+        if lam > 0 or cost > 0:
             lengths = np.array([c.length for c in proposal.candidates[: len(total)]])
-            total = total * np.exp(-lam * lengths)
+            total = total * np.exp(-lam * lengths) - cost * lengths
         return total, int(np.argmax(total))
 
     def fallback(
