@@ -155,7 +155,38 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-record", action="store_true", help="do not write the rosbag")
     p.add_argument("--no-eval", action="store_true", help="skip the final evaluation")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--foxglove", type=int, default=None, metavar="PORT",
+                   help="also serve a live Foxglove view on ws://HOST:PORT (see README)")
+    p.add_argument("--foxglove-host", default="127.0.0.1", metavar="HOST",
+                   help="address the Foxglove bridge binds (default 127.0.0.1); the protocol "
+                   "has no authentication, so open it only on a trusted network")
+    p.add_argument(
+        "--remap", nargs=2, action="append", default=[], metavar=("NODE", "FROM:=TO"),
+        help="remap a topic of one node, e.g. ap_mapper /camera/pose:=/faulty/camera/pose "
+        "(launch_scripts/fault_proxy.py); repeatable; not with --single-process"
+    )
+    p.add_argument(
+        "--resume", type=Path, default=None, metavar="RUN_DIR",
+        help="resume RUN_DIR (its own options, overridden by any given here): the mapper "
+        "from its last checkpoint plus the recorded frames it lacks (docs/recording.md)"
+    )
     return p
+
+
+def _check_port_free(host: str, port: int) -> None:
+    """Refuse a Foxglove port that is out of range or in use, before anything starts."""
+    import socket
+
+    if not 1 <= port <= 65535:
+        raise LaunchError(f"--foxglove port must be in 1..65535, got {port}")
+    try:
+        with socket.create_server((host, port)):
+            pass
+    except OSError as err:
+        raise LaunchError(
+            f"--foxglove port {port} on {host} is not available ({err.strerror}); "
+            "choose another port"
+        ) from err
 
 
 def _run_settings(profile: dict[str, dict[str, Any]], args: argparse.Namespace) -> RunSettings:
@@ -179,6 +210,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit status (0 = the run completed and was evaluated)."""
     args = _parser().parse_args(argv)
     try:
+        if args.resume is not None:
+            args = _resume_args(args, argv)
         return _explore(args)
     except LaunchError as err:
         print(f"explore: error: {err}", file=sys.stderr)
@@ -193,9 +226,12 @@ def _explore(args: argparse.Namespace) -> int:
 
     profile = load_profile(args.profile)
     settings = _run_settings(profile, args)
+    if args.foxglove is not None:
+        _check_port_free(args.foxglove_host, args.foxglove)
     run_dir = args.out or Path("runs") / time.strftime("%Y%m%d-%H%M%S")
     run_dir = Path(run_dir)
-    if run_dir.exists() and any(run_dir.iterdir()):
+    segment = 0 if args.resume is None else _next_segment(run_dir)
+    if segment == 0 and run_dir.exists() and any(run_dir.iterdir()):
         raise LaunchError(f"run directory {run_dir} exists and is not empty; choose another --out")
     run_dir.mkdir(parents=True, exist_ok=True)
     try:
@@ -217,8 +253,11 @@ def _explore(args: argparse.Namespace) -> int:
         seed=args.seed,
         run_dir=run_dir.resolve(),
     )
-    params_file = write_params_file(run_dir / "params.yaml", params)
-    (run_dir / "command.json").write_text(
+    suffix = f"-resume-{segment}" if segment else ""
+    if segment:
+        _catch_up(run_dir, params, args.quiet)
+    params_file = write_params_file(run_dir / f"params{suffix}.yaml", params)
+    (run_dir / f"command{suffix}.json").write_text(
         json.dumps(
             {"argv": sys.argv, "profile": args.profile, "domain_id": domain,
              "run": vars(settings)},
@@ -227,6 +266,8 @@ def _explore(args: argparse.Namespace) -> int:
     )
     if not args.quiet:
         print(f"explore: ROS_DOMAIN_ID={domain}, run directory {run_dir}", flush=True)
+    if args.foxglove is not None:
+        print(f"foxglove: ws://{args.foxglove_host}:{args.foxglove}", flush=True)
     session = ExplorationSession(
         scene=scene,
         run_dir=run_dir,
@@ -236,6 +277,10 @@ def _explore(args: argparse.Namespace) -> int:
         single_process=args.single_process,
         planner=args.planner,
         progress=not args.quiet,
+        foxglove=None if args.foxglove is None else (args.foxglove_host, args.foxglove),
+        remaps=_remaps(args.remap),
+        **({"bag_dir": run_dir / f"bag{suffix}", "log_dir": run_dir / f"logs{suffix}"}
+           if segment else {}),
     )
     interrupted = threading.Event()
 
@@ -267,6 +312,58 @@ def _explore(args: argparse.Namespace) -> int:
     if outcome.failed:
         return 1
     return 130 if interrupted.is_set() else 0
+
+
+def _remaps(pairs: Sequence[Sequence[str]]) -> dict[str, list[str]]:
+    out: dict[str, list[str]] = {}
+    for node, rule in pairs:
+        if node not in NODES or ":=" not in rule:
+            raise LaunchError(f"--remap {node} {rule}: expected a node of {list(NODES)} and "
+                              "FROM:=TO")
+        out.setdefault(node, []).append(rule)
+    return out
+
+
+def _resume_args(args: argparse.Namespace, argv: Sequence[str] | None) -> argparse.Namespace:
+    """The resumed run's options: those in RUN_DIR/command.json, then the ones given now."""
+    run_dir = Path(args.resume)
+    command = run_dir / "command.json"
+    if not command.is_file():
+        raise LaunchError(f"cannot resume {run_dir}: no {command} (not a run directory)")
+    try:
+        original = [str(a) for a in json.loads(command.read_text())["argv"][1:]]
+    except (ValueError, KeyError, TypeError) as err:
+        raise LaunchError(f"cannot resume {run_dir}: {command} is unreadable: {err}") from err
+    given = list(sys.argv[1:] if argv is None else argv)
+    resumed = _parser().parse_args([*original, *given])
+    resumed.out, resumed.resume = run_dir, run_dir
+    return resumed
+
+
+def _next_segment(run_dir: Path) -> int:
+    from launch_scripts.resume import next_segment
+
+    return next_segment(run_dir)
+
+
+def _catch_up(run_dir: Path, params: dict[str, dict[str, Any]], quiet: bool) -> None:
+    """Replay into the checkpoint the recorded frames it lacks; the mapper resumes from it."""
+    from launch_scripts.resume import ResumeError, catch_up
+
+    try:
+        done = catch_up(run_dir, Path(params["ap_mapper"]["checkpoint_path"]))
+    except ResumeError as err:
+        raise LaunchError(str(err)) from err
+    params["ap_mapper"]["resume"] = True
+    metrics = run_dir / "metrics.json"
+    if metrics.exists():  # the evaluation of the resumed run replaces it; keep the first
+        metrics.replace(run_dir / f"metrics-before-resume-{_next_segment(run_dir)}.json")
+    if not quiet:
+        print(f"explore: resume: {done.describe()}", flush=True)
+    (run_dir / f"resume-{_next_segment(run_dir)}.json").write_text(
+        json.dumps({**done._asdict(), "checkpoint": str(done.checkpoint),
+                    "bags": [str(b) for b in done.bags], "stored": done.stored}, indent=1)
+    )
 
 
 if __name__ == "__main__":

@@ -22,6 +22,7 @@ Stand-alone (stops on Ctrl-C or after ``--duration``)::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import queue
 import signal
@@ -50,6 +51,8 @@ from rosbags.interfaces import (
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 from rosbags.typesys import Stores, get_typestore
 
+from ap_msgs_py.errors import MsgError
+from ap_msgs_py.frames import TF_TOPIC, TF_TYPE, TfFromPoses
 from ap_msgs_py.topics import TOPICS
 
 __all__ = [
@@ -63,6 +66,7 @@ __all__ = [
     "message_class",
     "qos_from_rosbags",
     "qos_to_rosbags",
+    "salvage_mcap",
 ]
 
 
@@ -165,6 +169,44 @@ def _adapted_qos(infos: Sequence[TopicEndpointInfo], depth: int) -> QoSProfile:
     )
 
 
+RESERVE_BYTES = 64 * 1024
+"""Space a bag keeps in a ``.reserve`` file to write its footer when the disk fills up."""
+
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def salvage_mcap(path: str | Path) -> int:
+    """Cut an MCAP file after its last complete top-level record and close it with a footer.
+
+    For a file this recorder was writing when the disk failed: everything before the record
+    that was being written stays readable (``read_bag(path)``; no summary, so readers scan).
+
+    Returns:
+        The bytes kept before the footer.
+
+    Raises:
+        OSError: the file cannot be read or rewritten.
+    """
+    path = Path(path)
+    size = path.stat().st_size
+    with path.open("r+b") as f:
+        if f.read(8) != _MCAP_MAGIC:
+            raise OSError(f"'{path}' does not start with the MCAP magic")
+        pos = 8
+        while pos + 9 <= size:
+            f.seek(pos)
+            head = f.read(9)
+            op, length = head[0], int.from_bytes(head[1:], "little")
+            if op in (0x00, 0x02) or pos + 9 + length > size:  # padding, footer, or cut off
+                break
+            pos += 9 + length
+        f.truncate(pos)
+        f.seek(pos)
+        # Footer: opcode 0x02, length 20, summary start 0 (none), summary offsets 0, crc 0.
+        f.write(b"\x02" + (20).to_bytes(8, "little") + bytes(20) + _MCAP_MAGIC)
+    return pos
+
+
 class BagRecorder:
     """A rosbag2 (MCAP) writer running in its own thread, fed through a bounded queue.
 
@@ -179,8 +221,14 @@ class BagRecorder:
         RecorderError: the directory exists and is not empty, or cannot be created.
     """
 
-    def __init__(self, path: str | Path, max_queue_bytes: int = 512 * 2**20) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        max_queue_bytes: int = 512 * 2**20,
+        on_error: Callable[[str], None] | None = None,
+    ) -> None:
         self.path = Path(path)
+        self._on_error = on_error
         if self.path.is_dir() and not any(self.path.iterdir()):
             self.path.rmdir()  # rosbags refuses existing directories; an empty one is ours
         if self.path.exists():
@@ -195,6 +243,13 @@ class BagRecorder:
             self._writer.open()
         except (WriterError, OSError) as err:
             raise RecorderError(f"cannot create bag '{self.path}': {err}") from err
+        self._reserve = self.path / ".reserve"
+        try:  # room for the footer if the disk fills up (see _stop_on_error)
+            self._reserve.write_bytes(bytes(RESERVE_BYTES))
+        except OSError:
+            self._reserve.unlink(missing_ok=True)
+        self.salvaged: int | None = None
+        """Messages readable in the bag after a write failure (None: no failure)."""
         self._queue: queue.SimpleQueue[tuple[Any, ...] | None] = queue.SimpleQueue()
         self._lock = threading.Lock()
         self._queued_bytes = 0
@@ -303,11 +358,52 @@ class BagRecorder:
             except (WriterError, OSError, KeyError) as err:
                 with self._lock:
                     self._error = err
+                self._stop_on_error(err)
+        if self._error is not None:
+            return
         try:
+            self._reserve.unlink(missing_ok=True)
             self._writer.close()
         except (WriterError, OSError) as err:
             with self._lock:
-                self._error = self._error or err
+                self._error = err
+            self._stop_on_error(err)
+
+    def _stop_on_error(self, err: BaseException) -> None:
+        """Writing failed (disk full, read-only, removed): stop, keep what is on disk readable.
+
+        The partial record at the end of the MCAP file is cut off and a footer written (into
+        the space of the reserve file), so the file reads as a bag without a summary; the
+        directory has no ``metadata.yaml``, so read the ``.mcap`` file itself.
+        """
+        storage = getattr(self._writer, "storage", None)
+        mcap = getattr(storage, "path", None)
+        bio = getattr(storage, "bio", None)
+        if bio is not None:
+            with contextlib.suppress(OSError, ValueError):
+                bio.close()  # flushing the buffer fails again on a full disk: ignore it
+        self._writer.storage = None  # abandon the writer: nothing more goes into the file
+        self._reserve.unlink(missing_ok=True)
+        how = "nothing could be kept"
+        if mcap is not None:
+            try:
+                kept = salvage_mcap(mcap)
+                from launch_scripts.replay import BagReadError, read_bag
+
+                try:
+                    self.salvaged = sum(1 for _ in read_bag(mcap))
+                    how = (f"the {self.salvaged} messages on disk ({kept} bytes) stay readable "
+                           f"in '{mcap}'")
+                except BagReadError as read_err:
+                    how = f"the salvaged file does not read: {read_err}"
+            except OSError as salvage_err:
+                how = f"it could not be salvaged: {salvage_err}"
+        text = (f"recorder stopped: writing bag '{self.path}' failed: {err}; {how}; "
+                "the nodes keep running, further messages are dropped (counted)")
+        if self._on_error is not None:
+            self._on_error(text)
+        else:
+            print(text, file=sys.stderr, flush=True)
 
     def close(self, timeout_s: float = 60.0) -> RecordStats:
         """Write what is queued, close the bag, write ``metadata.yaml``. Idempotent.
@@ -327,7 +423,10 @@ class BagRecorder:
                 f"({self._queued_bytes} bytes still queued)"
             )
         if self._error is not None:
-            raise RecorderError(f"writing bag '{self.path}' failed: {self._error}") from (
+            kept = "" if self.salvaged is None else (
+                f"; the {self.salvaged} messages written before it stay readable in the .mcap file"
+            )
+            raise RecorderError(f"writing bag '{self.path}' failed: {self._error}{kept}") from (
                 self._error
             )
         if self._stats is None:
@@ -350,6 +449,9 @@ class RecorderNode(Node):
         poll_period_s: seconds between checks for publishers of unsubscribed topics.
         qos_depth: minimum keep-last depth of the recorder's subscriptions.
         max_queue_bytes: bound on payload bytes waiting to be written.
+        derive_tf: also write ``/tf`` (tf2_msgs/msg/TFMessage: map -> base_link ->
+            camera_link -> camera_optical_frame) derived from /sim/odometry and /camera/pose
+            (ap_msgs_py.frames; tf2_msgs is not among the PyPI wheels, so nothing publishes it).
     """
 
     def __init__(
@@ -362,6 +464,7 @@ class RecorderNode(Node):
         poll_period_s: float = 0.2,
         qos_depth: int = 100,
         max_queue_bytes: int = 512 * 2**20,
+        derive_tf: bool = True,
     ) -> None:
         specs = [TopicSpec(*t) for t in topics]
         classes = {s.name: message_class(s.msgtype) for s in specs}
@@ -369,10 +472,14 @@ class RecorderNode(Node):
         self._specs = specs
         self._classes = classes
         self._qos_depth = int(qos_depth)
-        self._bag = BagRecorder(out_dir, max_queue_bytes=max_queue_bytes)
+        self._bag = BagRecorder(out_dir, max_queue_bytes=max_queue_bytes,
+                                on_error=lambda text: self.get_logger().error(text))
         self._subs: dict[str, Any] = {}
         self._warned: set[str] = set()
         self._stats: RecordStats | None = None
+        self._tf = TfFromPoses() if derive_tf else None
+        self.tf_bad_input = 0
+        """Pose messages that could not be turned into /tf (logged, counted, dropped)."""
         self._poll()
         self._timer = self.create_timer(poll_period_s, self._poll)
 
@@ -394,11 +501,31 @@ class RecorderNode(Node):
     def _callback(self, topic: str) -> Callable[[bytes], None]:
         bag = self._bag
         clock = self.get_clock()
+        tf = self._tf if self._tf is not None and topic in self._tf.topics else None
 
         def on_message(data: bytes) -> None:
-            bag.put(topic, clock.now().nanoseconds, data)
+            now = clock.now().nanoseconds
+            bag.put(topic, now, data)
+            if tf is not None:
+                self._derive_tf(tf, topic, data, now)
 
         return on_message
+
+    def _derive_tf(self, tf: TfFromPoses, topic: str, data: bytes, now: int) -> None:
+        try:
+            out = tf.feed(topic, data)
+        except MsgError as err:
+            self.tf_bad_input += 1
+            if self.tf_bad_input == 1 or self.tf_bad_input % 100 == 0:
+                self.get_logger().warning(f"no /tf from a {topic} message "
+                                          f"({self.tf_bad_input} so far): {err}")
+            return
+        if out is not None:
+            try:
+                self._bag.add_topic(TF_TOPIC, TF_TYPE)  # idempotent
+                self._bag.put(TF_TOPIC, now, out)
+            except RecorderError:  # closing: the bag takes no more topics
+                pass
 
     def _poll(self) -> None:
         if self._stats is not None:

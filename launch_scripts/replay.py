@@ -142,12 +142,24 @@ def _mcap_files(path: Path) -> list[Path]:
     return sorted(path.glob("*.mcap"))
 
 
-def _zstd_decompress(data: bytes) -> bytes:
+MAX_CHUNK_BYTES = 256 * 2**20
+"""Largest decompressed MCAP chunk the structural check accepts (a zstd bomb of a few kB
+could otherwise decompress to gigabytes)."""
+
+
+def _zstd_decompress(data: bytes, size: int) -> bytes:
+    """Decompress a chunk to at most its declared ``size`` bytes (more is damage)."""
     if sys.version_info >= (3, 14):  # pragma: no cover
         from compression import zstd
     else:
         from backports import zstd
-    return zstd.decompress(data)
+    if size > MAX_CHUNK_BYTES:
+        raise ValueError(f"declares {size} uncompressed bytes (at most {MAX_CHUNK_BYTES})")
+    out = zstd.ZstdDecompressor().decompress(data, max_length=size + 1)
+    if len(out) != size:
+        raise ValueError(f"decompresses to {len(out)} bytes{'+' if len(out) > size else ''}, "
+                         f"its header declares {size}")
+    return out
 
 
 def locate_damage(mcap_path: str | Path) -> Damage | None:
@@ -175,6 +187,8 @@ def _walk(data: Any, size: int) -> Damage | None:
         return Damage(0, 0, "the file does not start with the MCAP magic")
     pos, messages = 8, 0
     channels: set[int] = set()
+    starts: dict[int, int] = {}  # top-level record offset -> opcode
+    chunk_refs: list[int] = []  # chunk offsets named by chunk index records
 
     def walk_records(buf: bytes, start: int, end: int, base: int) -> Damage | None:
         """Check the records of one chunk; ``base`` maps buffer positions to file offsets."""
@@ -232,7 +246,7 @@ def _walk(data: Any, size: int) -> Damage | None:
             raw = data[rstart: rstart + rlen]
             if cname == "zstd":
                 try:
-                    raw = _zstd_decompress(raw)
+                    raw = _zstd_decompress(raw, struct.unpack_from("<Q", data, body + 16)[0])
                 except Exception as err:  # noqa: BLE001 - any decoder failure is damage
                     return Damage(pos, messages, f"zstd chunk does not decompress: {err}")
                 damage = walk_records(raw, 0, len(raw), 0)
@@ -244,10 +258,21 @@ def _walk(data: Any, size: int) -> Damage | None:
                 return Damage(pos, messages, f"unsupported chunk compression {cname!r}")
             if damage is not None:
                 return damage
+        elif op == 0x08 and length >= 24:  # chunk index: chunk_start_offset at byte 16
+            chunk_refs.append(struct.unpack_from("<Q", data, pos + 9 + 16)[0])
         elif op == _OP_FOOTER:
             if data[end:end + 8] != _MAGIC:
                 return Damage(end, messages, "the footer is not followed by the closing magic")
+            # Readers follow these offsets; each must be 0 (none) or a record seen above.
+            refs = ([("summary", o) for o in struct.unpack_from("<QQ", data, pos + 9)]
+                    if length >= 16 else [])
+            refs += [("chunk", o) for o in chunk_refs]
+            for what, off in refs:
+                if off and (off not in starts or (what == "chunk" and starts[off] != _OP_CHUNK)):
+                    return Damage(pos, messages, f"the {what} offset {off} in the summary does "
+                                  "not point at a record")
             return None
+        starts[pos] = op
         pos = end
 
 
@@ -270,8 +295,10 @@ def _read_error(path: Path, err: BaseException, index: int | None) -> BagReadErr
     return BagReadError(f"bag '{path}': reading failed{where}: {err}", file=path, index=index)
 
 
+# MemoryError and OverflowError: a length field that slipped past the structural walk and
+# asks for more than can be allocated (the allocation fails at once, nothing is used).
 _READ_ERRORS = (ReaderError, FileNotFoundError, OSError, struct.error, ValueError, KeyError,
-                IndexError, EOFError)
+                IndexError, EOFError, MemoryError, OverflowError)
 
 
 def _open_reader(path: Path) -> Reader:
@@ -283,6 +310,15 @@ def _open_reader(path: Path) -> Reader:
         err = FileNotFoundError(f"'{path}/metadata.yaml' is missing (the recorder did not "
                                 f"close the bag){hint}")
         raise _read_error(path, err, None) from err
+    # The structural walk comes first: rosbags allocates whatever length a record claims, so a
+    # damaged length field of a few bytes would otherwise ask for gigabytes (MemoryError).
+    for mcap in _mcap_files(path):
+        try:
+            damage = locate_damage(mcap)
+        except OSError as err:
+            raise _read_error(path, err, None) from err
+        if damage is not None:
+            raise _read_error(path, ReaderError("structural check failed"), None)
     try:
         reader = Reader(path)
         reader.open()

@@ -28,6 +28,7 @@ budget; the iteration limit (launcher's or planner's); the planner found no way 
 progress; a node died (or never came up); the user interrupted it."""
 
 _PACKAGES = {"ap_sim": "ap_sim", "ap_mapper": "ap_mapper", "ap_planner": "ap_planner"}
+_BRIDGE = "foxglove_bridge"
 
 
 @dataclass
@@ -70,16 +71,30 @@ class ExplorationSession:
         single_process: bool,
         planner: str,
         progress: bool = True,
+        foxglove: tuple[str, int] | None = None,
+        bag_dir: Path | None = None,
+        log_dir: Path | None = None,
+        remaps: dict[str, list[str]] | None = None,
     ) -> None:
-        """Prepare a run; nothing starts until :meth:`run`."""
+        """Prepare a run; nothing starts until :meth:`run`.
+
+        ``foxglove=(host, port)`` also runs the Foxglove bridge (launch_scripts.foxglove_bridge)
+        as a supervised child; its death is reported but does not stop the run.
+        """
         self.scene = scene
         self.run_dir = Path(run_dir)
+        # A resumed run writes bag-resume-N/ and logs-resume-N/ (launch_scripts/resume.py).
+        self.bag_dir = Path(bag_dir) if bag_dir is not None else self.run_dir / "bag"
+        self.log_dir = Path(log_dir) if log_dir is not None else self.run_dir / "logs"
+        self.remaps = dict(remaps or {})
+        """Node name -> ``FROM:=TO`` topic remappings passed to that node's process."""
         self.params = params
         self.params_file = params_file
         self.settings = settings
         self.single_process = single_process
         self.planner = planner
         self.progress = progress
+        self.foxglove = foxglove
         self.data = RunData()
         self.outcome = Outcome()
         from ap_sim.ground_truth import STRUCTURAL_CLASSES, ground_truth_objects
@@ -143,11 +158,14 @@ class ExplorationSession:
         executor.add_node(monitor)
         recorder = None
         if self.settings.record:
-            from launch_scripts.recorder import RecorderNode
+            from launch_scripts.recorder import RecorderError, RecorderNode
 
-            recorder = RecorderNode(out_dir=self.run_dir / "bag", context=context)
-            executor.add_node(recorder)
-        supervisor = Supervisor(log_dir=self.run_dir / "logs")
+            try:
+                recorder = RecorderNode(out_dir=self.bag_dir, context=context)
+                executor.add_node(recorder)
+            except RecorderError as err:  # the run goes on; only the bag is missing
+                print(f"recorder: error: {err}; the run goes on without a bag", flush=True)
+        supervisor = Supervisor(log_dir=self.log_dir)
         inproc: _InProcessNodes | None = None
         spin_stop = threading.Event()
 
@@ -159,6 +177,10 @@ class ExplorationSession:
         spinner.start()
         t0 = time.monotonic()
         try:
+            if self.foxglove is not None:
+                host, port = self.foxglove
+                supervisor.start(_BRIDGE, ["python", "-m", "launch_scripts.foxglove_bridge",
+                                           "--host", str(host), "--port", str(int(port))])
             if self.single_process:
                 inproc = _InProcessNodes(self.params)
                 inproc.start()
@@ -167,7 +189,8 @@ class ExplorationSession:
                     supervisor.start(
                         node,
                         ["python", "-m", package, "--ros-args", "--params-file",
-                         str(self.params_file)],
+                         str(self.params_file),
+                         *(a for r in self.remaps.get(node, []) for a in ("-r", r))],
                     )
             self._watch(monitor, supervisor, inproc, interrupted, t0)
             if not self.outcome.failed and not interrupted.is_set():
@@ -180,8 +203,7 @@ class ExplorationSession:
             spin_stop.set()
             spinner.join(timeout=5.0)
             if recorder is not None:
-                stats = recorder.close()
-                (self.run_dir / "bag_stats.txt").write_text(str(stats) + "\n")
+                self._close_recorder(recorder)
             self.data.events = list(monitor.events)
             self.data.path = np.asarray(monitor.path, dtype=np.float64).reshape(-1, 4)
             self.data.monitor = monitor
@@ -193,6 +215,16 @@ class ExplorationSession:
             if codes and self.progress:
                 print(f"nodes stopped: {codes}", flush=True)
         return self.outcome
+
+    def _close_recorder(self, recorder: Any) -> None:
+        from launch_scripts.recorder import RecorderError
+
+        try:
+            stats = recorder.close()
+            name = "bag_stats.txt" if self.bag_dir.name == "bag" else f"{self.bag_dir.name}.txt"
+            (self.run_dir / name).write_text(str(stats) + "\n")
+        except (RecorderError, OSError) as err:  # reported when it happened; again at the end
+            print(f"recorder: error: {err}", flush=True)
 
     def _fail(self, reason: str) -> None:
         self.outcome.failed = True
@@ -207,6 +239,10 @@ class ExplorationSession:
         self, supervisor: Supervisor, inproc: _InProcessNodes | None
     ) -> bool:
         dead = supervisor.poll()
+        if dead is not None and dead.name == _BRIDGE:  # a viewer never stops the run
+            print(f"warning: the Foxglove bridge stopped: {dead.describe()}", flush=True)
+            supervisor.stop(_BRIDGE)
+            dead = supervisor.poll()
         if dead is not None:
             tail = supervisor.log_tail(dead.name)
             self._fail(dead.describe() + (f"\n--- last lines ---\n{tail}" if tail else ""))

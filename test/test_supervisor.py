@@ -66,7 +66,7 @@ def test_stop_one_child_keeps_the_others_and_is_not_reported_dead(tmp_path) -> N
         ):
             time.sleep(0.05)
         # SIGINT ends a sleeping Python child (KeyboardInterrupt re-raised as the signal).
-        assert sup.stop("a", timeout_s=5) in (-signal.SIGINT, 1)
+        assert sup.stop("a", timeout_s=20) in (-signal.SIGINT, 1)  # 5 s failed under load
         assert not _alive(sup.pid("a")) and _alive(sup.pid("b"))
         assert sup.poll() is None
     finally:

@@ -11,6 +11,7 @@ sim:
   spin_duration_s: 8.0
   flight_height: 1.5
 mapper:
+  checkpoint_period_s: 30.0  # explore --resume restarts from the last one
   train_width: 80
   train_height: 60
   render_width: 32

@@ -12,6 +12,7 @@ sim:
   spin_duration_s: 8.0
   flight_height: 1.5
 mapper:
+  checkpoint_period_s: 30.0  # explore --resume restarts from the last one
   member_widths: [1.0, 0.5]
   train_width: 160
   train_height: 120

@@ -25,6 +25,7 @@ mapper:
   occ_warmup_steps: 32
   publish_period_s: 0.5
   num_threads: 1
+  checkpoint_period_s: 2.0  # --resume restarts from the last one (test_faults.py)
 planner:
   views_per_request: 64  # the mapper's max_views
   dilation_radius: 0.25
@@ -34,6 +35,7 @@ planner:
   wait_train_steps: 20
   initial_train_steps: 40
   render_timeout_s: 20.0
+  status_timeout_s: 4.0  # a dead simulator is noticed quickly (test_faults.py)
   max_iterations: 2
   cruise_speed: 1.0
   acceleration: 2.0

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import pickle
 import tempfile
 import warnings
 from pathlib import Path
@@ -58,6 +59,20 @@ def save_checkpoint(trainer: Trainer, path: str | os.PathLike) -> Path:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    with trainer._ingest_lock:  # a frame is in the checkpoint entirely or not at all
+        state = _snapshot(trainer)
+    fd, tmp = tempfile.mkstemp(prefix=path.name, suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        torch.save(state, tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def _snapshot(trainer: Trainer) -> dict:
     kf = trainer.keyframes.state()
     with trainer.lock:
         state = {
@@ -89,15 +104,10 @@ def save_checkpoint(trainer: Trainer, path: str | os.PathLike) -> Path:
         "K": torch.from_numpy(np.asarray(kf["K"], np.float64)),
         "count": int(kf["count"]),
     }
-    fd, tmp = tempfile.mkstemp(prefix=path.name, suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        torch.save(state, tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    # Optional in format 2 (absent in older files): stamps of the integrated frames, which
+    # `explore --resume` compares with the run's bag (docs/recording.md).
+    state["frame_stamps"] = torch.from_numpy(trainer.frame_stamps)
+    return state
 
 
 def _read(path: str | os.PathLike) -> dict:
@@ -105,15 +115,31 @@ def _read(path: str | os.PathLike) -> dict:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except FileNotFoundError as err:
         raise MapperError(f"checkpoint {str(path)!r} does not exist") from err
+    except pickle.UnpicklingError as err:
+        if "Unsupported global" not in str(err):  # not a pickle of objects: a corrupt file
+            raise MapperError(
+                f"checkpoint {str(path)!r} could not be read: not a torch checkpoint (corrupt, "
+                f"truncated or another kind of file)"
+            ) from err
+        first = next((ln.strip() for ln in str(err).splitlines() if "Unsupported global" in ln),
+                     type(err).__name__)
+        raise MapperError(
+            f"checkpoint {str(path)!r} refused: it holds objects other than tensors and plain "
+            f"containers, and loading it would run their unpickling code; ap_mapper checkpoints "
+            f"are read with torch.load(weights_only=True) only (was it written by "
+            f"save_checkpoint? do not load files from untrusted sources) [{first}]"
+        ) from err
     except Exception as err:  # noqa: BLE001 -- torch raises many types for a bad file
         raise MapperError(f"checkpoint {str(path)!r} could not be read: {err}") from err
     if not isinstance(state, dict) or "format" not in state:
         raise MapperError(f"checkpoint {str(path)!r} is not an ap_mapper checkpoint")
-    if state["format"] not in READABLE_FORMATS:
+    if type(state["format"]) is not int or state["format"] not in READABLE_FORMATS:
         raise MapperError(
             f"checkpoint {str(path)!r} has format {state['format']!r}; this mapper reads "
             f"formats {list(READABLE_FORMATS)} (written by another version of ap_mapper)"
         )
+    if not isinstance(state.get("config", {}), dict):
+        raise MapperError(f"checkpoint {str(path)!r} has no config mapping")
     return state
 
 
@@ -149,8 +175,8 @@ def _check_meaning(trainer: Trainer, state: dict, path: str | os.PathLike) -> No
 def restore_checkpoint(trainer: Trainer, path: str | os.PathLike) -> Trainer:
     """Load a checkpoint into an existing trainer (its shapes must match the stored ones)."""
     state = _read(path)
-    _check_meaning(trainer, state, path)
     try:
+        _check_meaning(trainer, state, path)
         with trainer.lock:
             trainer.ensemble.load_state_dict(
                 {k: v.to(trainer.device) for k, v in state["ensemble"].items()}
@@ -159,6 +185,8 @@ def restore_checkpoint(trainer: Trainer, path: str | os.PathLike) -> Trainer:
             c = state["counters"]
             trainer.steps, trainer.frames = int(c["steps"]), int(c["frames"])
             trainer.steps_at_last_frame = int(c["steps_at_last_frame"])
+        stamps = state.get("frame_stamps")
+        trainer.set_frame_stamps(stamps.numpy() if stamps is not None else np.zeros(0))
         with trainer._obs_lock:
             trainer.observed.load_state_dict(state["observed"])
             trainer._closed = None
@@ -169,7 +197,9 @@ def restore_checkpoint(trainer: Trainer, path: str | os.PathLike) -> Trainer:
             "order": kf["order"].numpy(), "boot_counts": kf["boot_counts"].numpy(),
             "K": kf["K"].numpy(), "count": int(kf["count"]),
         })
-    except (RuntimeError, KeyError, ValueError) as err:
+    except MapperError:
+        raise
+    except (RuntimeError, KeyError, ValueError, TypeError, AttributeError, IndexError) as err:
         raise MapperError(
             f"checkpoint {str(path)!r} does not match this mapper configuration: {err}"
         ) from err
@@ -188,9 +218,15 @@ def load_checkpoint(
     reproduce its old renders).
     """
     state = _read(path)
-    cfg = config_from_primitive(state["config"])
+    try:
+        cfg = config_from_primitive(state["config"])
+        if state["format"] == 1:
+            cfg = dataclasses.replace(cfg, **_stored_settings(state))
+    except MapperError:
+        raise
+    except (KeyError, TypeError, ValueError, AttributeError, RuntimeError) as err:
+        raise MapperError(f"checkpoint {str(path)!r} has an invalid config: {err!r}") from err
     if state["format"] == 1:
-        cfg = dataclasses.replace(cfg, **_stored_settings(state))
         warnings.warn(
             f"checkpoint {str(path)!r} has format 1 (before format {FORMAT}): loaded with its "
             f"training settings member_hash='shared', bootstrap='redraw'; it renders with this "

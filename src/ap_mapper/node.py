@@ -61,6 +61,37 @@ def scale_intrinsics(model: CameraModel, width: int, height: int) -> np.ndarray:
     return K
 
 
+def observation_to_frame(m: dict, cam: CameraModel) -> Frame:
+    """A synchronized observation -> a training :class:`Frame` with ``cam``'s intrinsics.
+
+    ``m`` holds the ``color``, ``depth``, ``semantic`` and ``pose`` messages of one stamp;
+    ``cam`` is the latest camera_info.
+
+    Raises:
+        MapperError: wrong encodings, a non-finite pose or a size other than the camera's.
+    """
+    rgb = image_to_array(m["color"])
+    if m["color"].encoding == "bgr8":
+        rgb = rgb[..., ::-1]
+    if rgb.ndim != 3 or m["color"].encoding not in ("rgb8", "bgr8"):
+        raise MapperError(f"colour must be rgb8/bgr8, got {m['color'].encoding}")
+    depth = image_to_array(m["depth"])
+    if depth.dtype != np.float32:
+        raise MapperError(f"depth must be 32FC1, got {m['depth'].encoding}")
+    sem = image_to_array(m["semantic"])
+    if sem.dtype != np.uint16:
+        raise MapperError(f"semantic must be mono16/16UC1, got {m['semantic'].encoding}")
+    T = pose_stamped_to_matrix(m["pose"])
+    if not np.all(np.isfinite(T)):
+        raise MapperError("camera pose is not finite")
+    if depth.shape != (cam.height, cam.width):
+        raise MapperError(
+            f"depth is {depth.shape[1]}x{depth.shape[0]}, camera_info says "
+            f"{cam.width}x{cam.height}"
+        )
+    return Frame(np.ascontiguousarray(rgb), depth, sem, cam.K, T)
+
+
 class MapperNode(Node):
     """The mapper: owns one Trainer; see docs/ap_mapper.md for topics and parameters."""
 
@@ -83,6 +114,8 @@ class MapperNode(Node):
         self.sync = ExactStampSynchronizer(_KEYS, queue_size=10)
         self.dropped = 0
         self.dropped_requests = 0
+        self.obs_received = 0
+        """Observation messages (colour, depth, class, pose) handed to the synchronizer."""
         self._drop_lock = threading.Lock()
         ingest = MutuallyExclusiveCallbackGroup()
         render = MutuallyExclusiveCallbackGroup()
@@ -173,6 +206,8 @@ class MapperNode(Node):
             self._drop("camera_info", str(err))
 
     def _on_obs(self, key: str, msg) -> None:
+        with self._drop_lock:
+            self.obs_received += 1
         before = self.sync.dropped_stale + self.sync.dropped_unmatched
         matched = self.sync.add(key, stamp_to_ns(msg.header.stamp), msg)
         lost = self.sync.dropped_stale + self.sync.dropped_unmatched - before
@@ -184,34 +219,14 @@ class MapperNode(Node):
         stamp = matched["depth"].header.stamp
         try:
             frame = self._to_frame(matched)
-            self.trainer.add_frame(frame)
+            self.trainer.add_frame(frame, stamp_to_ns(stamp))
         except (MapperError, ValueError) as err:
             self._drop(f"frame at {stamp.sec}.{stamp.nanosec:09d}", str(err))
 
     def _to_frame(self, m: dict) -> Frame:
         if not self.have_camera_info:
             raise MapperError(f"no {topics.CAMERA_INFO} received yet (intrinsics unknown)")
-        rgb = image_to_array(m["color"])
-        if m["color"].encoding == "bgr8":
-            rgb = rgb[..., ::-1]
-        if rgb.ndim != 3 or m["color"].encoding not in ("rgb8", "bgr8"):
-            raise MapperError(f"colour must be rgb8/bgr8, got {m['color'].encoding}")
-        depth = image_to_array(m["depth"])
-        if depth.dtype != np.float32:
-            raise MapperError(f"depth must be 32FC1, got {m['depth'].encoding}")
-        sem = image_to_array(m["semantic"])
-        if sem.dtype != np.uint16:
-            raise MapperError(f"semantic must be mono16/16UC1, got {m['semantic'].encoding}")
-        T = pose_stamped_to_matrix(m["pose"])
-        if not np.all(np.isfinite(T)):
-            raise MapperError("camera pose is not finite")
-        cam = self.camera
-        if depth.shape != (cam.height, cam.width):
-            raise MapperError(
-                f"depth is {depth.shape[1]}x{depth.shape[0]}, camera_info says "
-                f"{cam.width}x{cam.height}"
-            )
-        return Frame(np.ascontiguousarray(rgb), depth, sem, cam.K, T)
+        return observation_to_frame(m, self.camera)
 
     # ------------------------------------------------------------------ render requests
     def _on_views(self, msg: PoseArray) -> None:
@@ -277,6 +292,7 @@ class MapperNode(Node):
             self.steps_per_s = (steps - s0) / (now - t0)
         self._rate_mark = (now, steps)
         stats = self.trainer.last_stats
+        sync = self.sync.counters()
         figures = {
             "train_steps": steps,
             "steps_since_last_frame": self.trainer.steps_since_last_frame(),
@@ -284,6 +300,11 @@ class MapperNode(Node):
             "keyframes": len(self.trainer.keyframes),
             "dropped": self.dropped,
             "dropped_requests": self.dropped_requests,
+            # received = paired + dropped + pending, message by message (test/test_faults.py)
+            "obs_received": self.obs_received,
+            "obs_paired": len(_KEYS) * sync.matched,
+            "obs_dropped": sync.dropped_stale + sync.dropped_unmatched,
+            "obs_pending": self.sync.pending_messages,
             "loss": stats.loss,
             "loss_rgb": stats.rgb,
             "loss_depth": stats.depth,
@@ -349,4 +370,4 @@ def main(argv: Sequence[str] | None = None) -> int:
     return run_nodes([lambda ctx: MapperNode(context=ctx)], argv=argv)
 
 
-__all__ = ["MapperNode", "main", "scale_intrinsics"]
+__all__ = ["MapperNode", "main", "observation_to_frame", "scale_intrinsics"]

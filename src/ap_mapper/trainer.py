@@ -69,14 +69,24 @@ class Trainer:
         self.steps = 0
         self.frames = 0
         self.steps_at_last_frame = 0
+        self._ingest_lock = threading.Lock()
+        """Held while a frame is integrated and while a checkpoint is taken, so a checkpoint
+        holds either all of a frame (keyframe, observed voxels, stamp, counter) or none."""
+        self._frame_stamps = np.zeros(0, np.int64)
+        self._n_stamps = 0
         self.last_stats = StepStats(0, float("nan"), float("nan"), float("nan"), float("nan"))
         self._rng = np.random.default_rng(cfg.seed)
         self._gen = torch.Generator(device=self.device)
         self._gen.manual_seed(cfg.seed)
 
     # ------------------------------------------------------------------ ingestion
-    def add_frame(self, frame: Frame) -> int:
+    def add_frame(self, frame: Frame, stamp_ns: int | None = None) -> int:
         """Downsample a frame to training resolution, store it, mark observed voxels.
+
+        Args:
+            frame: the observation.
+            stamp_ns: its header stamp, integer nanoseconds; kept in :attr:`frame_stamps`
+                (and in checkpoints) so a resumed run knows which recorded frames it holds.
 
         Returns:
             The keyframe slot.
@@ -85,12 +95,37 @@ class Trainer:
             MapperError: on inconsistent sizes, non-finite poses or bad intrinsics.
         """
         small = downsample_frame(frame, self.cfg.train_width, self.cfg.train_height)
-        slot = self.keyframes.add(small)
-        self._integrate_observed(small)
-        with self.lock:
+        with self._ingest_lock:
+            slot = self.keyframes.add(small)
+            self._integrate_observed(small)
+            if stamp_ns is not None:
+                self._append_stamp(int(stamp_ns))
+            # Not under self.lock: a render holds it for seconds, and ingestion must not wait
+            # for renders (benchmarks/bench_load.py); checkpoints take _ingest_lock instead.
             self.frames += 1
             self.steps_at_last_frame = self.steps
         return slot
+
+    def _append_stamp(self, stamp_ns: int) -> None:
+        if self._n_stamps == len(self._frame_stamps):
+            grown = np.zeros(max(64, 2 * self._n_stamps), np.int64)
+            grown[: self._n_stamps] = self._frame_stamps[: self._n_stamps]
+            self._frame_stamps = grown
+        self._frame_stamps[self._n_stamps] = stamp_ns
+        self._n_stamps += 1
+
+    @property
+    def frame_stamps(self) -> np.ndarray:
+        """(N,) int64 stamps (ns) of the integrated frames that had one, in arrival order.
+
+        8 bytes a frame: about 0.2 MB an hour at 8 Hz.
+        """
+        return self._frame_stamps[: self._n_stamps].copy()
+
+    def set_frame_stamps(self, stamps: np.ndarray) -> None:
+        """Replace :attr:`frame_stamps` (restoring a checkpoint)."""
+        stamps = np.asarray(stamps, np.int64).reshape(-1)
+        self._frame_stamps, self._n_stamps = stamps.copy(), len(stamps)
 
     def _integrate_observed(self, frame: Frame) -> None:
         s = self.cfg.observed_stride

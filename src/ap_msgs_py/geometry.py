@@ -77,6 +77,10 @@ def quaternions_to_matrices(
     if not np.isfinite(q).all():
         bad = int(np.flatnonzero(~np.isfinite(q).all(axis=1))[0])
         raise fail(_label(field, bad, indexed), "finite (x, y, z, w)", q[bad].tolist())
+    # Scale each row by its largest |component| first: the norm of (1e300, 0, 0, 1) would
+    # overflow to inf and the quaternion would read as the identity.
+    scale = np.abs(q).max(axis=1)
+    q = q / np.where(scale > 1.0, scale, 1.0)[:, None]
     norm = np.linalg.norm(q, axis=1)
     if (norm < _QUAT_MIN_NORM).any():
         bad = int(np.flatnonzero(norm < _QUAT_MIN_NORM)[0])

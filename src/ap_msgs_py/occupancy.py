@@ -167,7 +167,8 @@ def occupancy_to_grid(msg: OccupancyGrid) -> GridMap:
             len(msg.data),
         )
     q = info.origin.orientation
-    if max(abs(q.x), abs(q.y), abs(q.z), abs(abs(q.w) - 1.0)) > ORIENTATION_TOL:
+    deviation = np.abs([q.x, q.y, q.z, abs(q.w) - 1.0])
+    if not (deviation <= ORIENTATION_TOL).all():  # NaN fails too
         raise fail(
             "OccupancyGrid.info.origin.orientation",
             "identity (x, y, z, w) = (0, 0, 0, 1): grids are axis-aligned with the map",

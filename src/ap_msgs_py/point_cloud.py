@@ -83,9 +83,14 @@ def cloud_dtype(msg: PointCloud2) -> np.dtype:
                 )
         spans.append((f.offset, end, f.name))
         names.append(f.name)
-        formats.append(dt if f.count == 1 else np.dtype((dt, (int(f.count),))))
+        formats.append((dt, (int(f.count),)) if f.count > 1 else dt)
         offsets.append(int(f.offset))
-    return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": step})
+    try:
+        return np.dtype(
+            {"names": names, "formats": formats, "offsets": offsets, "itemsize": step}
+        )
+    except ValueError as err:  # e.g. a count, offset or point_step beyond a C int
+        raise fail("PointCloud2.fields", "a layout numpy can represent", str(err)) from err
 
 
 def _native(dtype: np.dtype) -> np.dtype:

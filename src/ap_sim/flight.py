@@ -298,6 +298,11 @@ def plan_flight(
             )
     duration = float(s.t[-1])
     period = 1.0 / cfg.camera_rate_hz
+    if duration / period > _MAX_FINE_SAMPLES:  # refused before any array is allocated
+        raise SimError(
+            f"trajectory lasts {duration:.4g} s, {duration / period:.4g} camera frames at "
+            f"{cfg.camera_rate_hz} Hz; at most {_MAX_FINE_SAMPLES} samples are allowed"
+        )
     frame_t = np.arange(0.0, duration + 1e-9, period)
     if duration - frame_t[-1] > 1e-6:
         frame_t = np.append(frame_t, duration)
@@ -308,12 +313,14 @@ def plan_flight(
                if len(s.t) > 1 else 0.0)
     # Hermite overshoot is bounded by 1.5 x the chord speed; leave a margin.
     dt_fine = min(period, cfg.collision_step / max(1.5 * vmax, 1e-6))
-    n_fine = int(np.ceil(duration / dt_fine)) + 1 if duration > 0 else 1
-    if n_fine > _MAX_FINE_SAMPLES:
+    # A speed whose norm overflows to inf gives dt_fine = 0: infinitely many samples.
+    ratio = duration / dt_fine if dt_fine > 0 else np.inf
+    if duration > 0 and ratio + 1 > _MAX_FINE_SAMPLES:
         raise SimError(
-            f"trajectory needs {n_fine} collision samples (duration {duration:.1f} s at up "
-            f"to {vmax:.2f} m/s); at most {_MAX_FINE_SAMPLES} are allowed"
+            f"trajectory needs {ratio + 1:.4g} collision samples (duration {duration:.1f} s at "
+            f"up to {vmax:.2f} m/s); at most {_MAX_FINE_SAMPLES} are allowed"
         )
+    n_fine = int(np.ceil(ratio)) + 1 if duration > 0 else 1
     fine_t = np.union1d(np.linspace(0.0, duration, n_fine), frame_t)
     fine_p = _hermite(s.t, s.position, s.velocity, fine_t)
     clear = scene.distance.distance(fine_p) > cfg.collision_radius

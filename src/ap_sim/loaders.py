@@ -48,6 +48,9 @@ _PLY_TYPES = {
     "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
 }
 
+MAX_SEMANTIC_ID = 65535
+"""Largest object or class id of a Replica scene (class ids are stored as uint16)."""
+
 _MESH_SUFFIXES = (".ply", ".obj", ".glb", ".gltf", ".off", ".stl")
 
 _SPEC_HELP = (
@@ -115,7 +118,9 @@ def read_ply(path: str | Path) -> dict[str, PlyElement]:
     end = raw.find(b"end_header")
     if end < 0:
         raise _ply_error(path, "no 'end_header' line")
-    body_start = raw.index(b"\n", end) + 1
+    body_start = raw.find(b"\n", end) + 1
+    if body_start == 0:
+        raise _ply_error(path, "no newline after 'end_header'")
     header = raw[:end].decode("ascii", errors="replace").splitlines()
     fmt = None
     specs: list[tuple[str, int, list[PlyProperty]]] = []
@@ -124,10 +129,11 @@ def read_ply(path: str | Path) -> dict[str, PlyElement]:
         if not tok or tok[0] in ("comment", "obj_info"):
             continue
         if tok[0] == "format":
-            fmt = tok[1]
+            fmt = tok[1] if len(tok) > 1 else None
         elif tok[0] == "element":
-            if len(tok) != 3:
-                raise _ply_error(path, f"bad element line '{line}'")
+            if len(tok) != 3 or not re.fullmatch(r"\d+", tok[2]):
+                raise _ply_error(path, f"bad element line '{line}' (expected 'element NAME "
+                                       "COUNT' with a count >= 0)")
             specs.append((tok[1], int(tok[2]), []))
         elif tok[0] == "property":
             if not specs:
@@ -135,14 +141,25 @@ def read_ply(path: str | Path) -> dict[str, PlyElement]:
             try:
                 if tok[1] == "list":
                     prop = PlyProperty(tok[4], _PLY_TYPES[tok[3]], _PLY_TYPES[tok[2]])
+                    if prop.count_dtype.startswith("f"):
+                        raise KeyError(tok[2])  # a list's length is an integer type
                 else:
                     prop = PlyProperty(tok[2], _PLY_TYPES[tok[1]], None)
             except (KeyError, IndexError) as err:
                 raise _ply_error(path, f"bad property line '{line}'") from err
+            if any(q.name == prop.name for q in specs[-1][2]):
+                raise _ply_error(path, f"element '{specs[-1][0]}' repeats property "
+                                       f"'{prop.name}'")
             specs[-1][2].append(prop)
     if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
         raise _ply_error(path, f"unknown format '{fmt}'")
     body = raw[body_start:]
+    for name, count, props in specs:
+        # Every row takes at least one byte (binary) or one line (ASCII): a header claiming
+        # more rows than that is refused before anything is allocated for them.
+        if props and count > len(body):
+            raise _ply_error(path, f"element '{name}' claims {count} rows but the body has "
+                                   f"{len(body)} bytes; file is truncated")
     if fmt == "ascii":
         return _read_ply_ascii(path, body, specs)
     order = "<" if fmt == "binary_little_endian" else ">"
@@ -155,6 +172,8 @@ def read_ply(path: str | Path) -> dict[str, PlyElement]:
 
 
 def _read_binary_element(path, body, offset, order, name, count, props):
+    if not props:
+        return {}, offset
     if all(p.count_dtype is None for p in props):
         dtype = np.dtype([(p.name, order + p.dtype) for p in props])
         need = dtype.itemsize * count
@@ -174,6 +193,8 @@ def _read_binary_element(path, body, offset, order, name, count, props):
             if pos + np.dtype(p.count_dtype).itemsize > len(body):
                 raise _ply_error(path, f"element '{name}' is truncated")
             k = int(np.frombuffer(body, order + p.count_dtype, 1, pos)[0])
+            if k < 0 or k * np.dtype(p.dtype).itemsize > len(body):
+                raise _ply_error(path, f"element '{name}' has a list '{p.name}' of {k} items")
             fields.append((p.name + "__n", order + p.count_dtype))
             fields.append((p.name, order + p.dtype, (k,)))
             pos += np.dtype(p.count_dtype).itemsize + k * np.dtype(p.dtype).itemsize
@@ -197,6 +218,8 @@ def _read_binary_element(path, body, offset, order, name, count, props):
                     pos += np.dtype(p.dtype).itemsize
                 else:
                     k = int(np.frombuffer(body, order + p.count_dtype, 1, pos)[0])
+                    if not 0 <= k <= len(body):  # -1 would read the whole rest, not advance
+                        raise ValueError(f"list '{p.name}' of {k} items")
                     pos += np.dtype(p.count_dtype).itemsize
                     cols[p.name].append(np.frombuffer(body, order + p.dtype, k, pos))
                     pos += k * np.dtype(p.dtype).itemsize
@@ -234,25 +257,36 @@ def _read_ply_ascii(path, body, specs) -> dict[str, PlyElement]:
                         i += 1
                     else:
                         k = int(tok[i])
+                        if not 0 <= k <= len(tok) - i - 1:
+                            raise ValueError(f"list '{p.name}' of {k} items")
                         cols[p.name].append(np.array(tok[i + 1 : i + 1 + k], dtype=np.float64))
                         i += 1 + k
             except (IndexError, ValueError) as err:
                 raise _ply_error(path, f"bad row in element '{name}': '{lines[row - 1]}'") from err
-        data = {}
-        for p in props:
-            if p.count_dtype is None:
-                data[p.name] = np.asarray(cols[p.name], dtype=p.dtype)
-            else:
-                lens = {len(x) for x in cols[p.name]}
-                if len(lens) <= 1:
-                    k = lens.pop() if lens else 0
-                    data[p.name] = np.asarray(cols[p.name], dtype=p.dtype).reshape(count, k)
-                else:
-                    obj = np.empty(count, dtype=object)
-                    obj[:] = [x.astype(p.dtype) for x in cols[p.name]]
-                    data[p.name] = obj
+        try:
+            data = _ascii_columns(cols, props, count)
+        except (OverflowError, ValueError) as err:
+            raise _ply_error(path, f"element '{name}' has a value its property type cannot "
+                                   f"hold: {err}") from err
         out[name] = PlyElement(name, count, tuple(props), data)
     return out
+
+
+def _ascii_columns(cols: dict[str, list], props, count: int) -> dict[str, np.ndarray]:
+    data = {}
+    for p in props:
+        if p.count_dtype is None:
+            data[p.name] = np.asarray(cols[p.name], dtype=p.dtype)
+        else:
+            lens = {len(x) for x in cols[p.name]}
+            if len(lens) <= 1:
+                k = lens.pop() if lens else 0
+                data[p.name] = np.asarray(cols[p.name], dtype=p.dtype).reshape(count, k)
+            else:
+                obj = np.empty(count, dtype=object)
+                obj[:] = [x.astype(p.dtype) for x in cols[p.name]]
+                data[p.name] = obj
+    return data
 
 
 def _triangulate(polys: np.ndarray, per_face: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -291,9 +325,11 @@ def _read_rooms(path: Path, up: str) -> tuple[Room, ...] | None:
         rooms = []
         for r in data:
             box = np.asarray(r["box"], dtype=np.float64).reshape(2, 3)
+            if not np.isfinite(box).all():
+                raise ValueError(f"room {r['name']!r} has a non-finite box {box.tolist()}")
             rooms.append(Room(str(r["name"]), np.sort(box, axis=0)))
         return tuple(rooms)
-    except (OSError, ValueError, KeyError, TypeError) as err:
+    except (OSError, ValueError, KeyError, TypeError, RecursionError) as err:
         raise SimError(
             f"rooms file '{path}' is malformed: {err} (expected a JSON list of "
             '{"name": str, "box": [[x0, y0, z0], [x1, y1, z1]]} in the z-up map frame)'
@@ -349,6 +385,12 @@ def load_replica(directory: str | Path, up: str = "z") -> Scene:
     index_key = next((k for k in ("vertex_indices", "vertex_index") if k in face), None)
     if index_key is None:
         raise SimError(f"PLY file '{mesh_path}' has no face property 'vertex_indices'")
+    for label, col, want_list in (*((f"vertex '{k}'", vert[k], False) for k in "xyz"),
+                                  ("face 'object_id'", face["object_id"], False),
+                                  (f"face '{index_key}'", face[index_key], True)):
+        if (col.ndim == 2 or col.dtype == object) != want_list or col.ndim > 2:
+            raise SimError(f"PLY file '{mesh_path}': {label} must be a "
+                           f"{'list' if want_list else 'scalar'} property")
     vertices = np.stack([vert["x"], vert["y"], vert["z"]], axis=1).astype(np.float64)
     vertices = _up_to_z(vertices, up)
     tris, face_obj = _triangulate(face[index_key], np.asarray(face["object_id"]))
@@ -370,7 +412,14 @@ def load_replica(directory: str | Path, up: str = "z") -> Scene:
         obj_class = {int(o["id"]): int(o.get("class_id", 0) or 0) for o in raw_objects}
         obj_name = {int(o["id"]): str(o.get("class_name", "")) for o in raw_objects}
         class_name = {int(c["id"]): str(c["name"]) for c in raw_classes}
-    except (OSError, ValueError, KeyError, TypeError) as err:
+        ids = [*obj_class, *obj_class.values(), *class_name]
+        if any(not -(2**31) <= i <= MAX_SEMANTIC_ID for i in ids):
+            # Class ids index the class-name table (one entry per id up to the largest) and
+            # face ids are stored as int32: an id of 10**12 would allocate for 10**12 names.
+            raise ValueError(f"an object or class id outside [-2**31, {MAX_SEMANTIC_ID}]: "
+                             f"{min(ids)}..{max(ids)}")
+    except (OSError, ValueError, KeyError, TypeError, AttributeError, OverflowError,
+            RecursionError) as err:
         raise SimError(
             f"semantic info '{info_path}' is malformed: {err!r} (expected JSON with "
             '"objects": [{"id", "class_id", "class_name"}, ...] and "classes": '
@@ -481,6 +530,9 @@ def load_mesh(
     for k, (_, _, mesh) in enumerate(parts):
         v = np.asarray(mesh.vertices, np.float64)
         f = np.asarray(mesh.faces, np.int64)
+        if f.min() < 0 or f.max() >= len(v) or not np.isfinite(v).all():
+            raise SimError(f"mesh file '{path}': geometry '{parts[k][1]}' has face indices "
+                           f"outside its {len(v)} vertices or non-finite vertices")
         visual = mesh.visual
         if visual.kind == "vertex":
             vc = np.asarray(visual.vertex_colors, np.float32)[:, :3] / 255.0
