@@ -33,6 +33,7 @@ from ap_msgs_py.camera import CameraModel, model_to_camera_info
 from ap_msgs_py.diagnostics import OK, figures_to_diagnostics
 from ap_msgs_py.environment import ConfigError
 from ap_msgs_py.errors import MsgError
+from ap_msgs_py.frames import BASE_FRAME, CAMERA_OPTICAL_FRAME, MAP_FRAME
 from ap_msgs_py.geometry import (
     BodyState,
     matrix_to_pose_stamped,
@@ -55,8 +56,8 @@ __all__ = ["SimNode", "main"]
 
 SPIN_ID = 0
 """Trajectory id of the initial spin."""
-CAMERA_FRAME = "camera_optical"
-"""frame_id of the images and the camera info."""
+CAMERA_FRAME = CAMERA_OPTICAL_FRAME
+"""frame_id of the images and camera info: ``camera_optical_frame`` (ap_msgs_py.frames)."""
 
 
 def _qos(name: str):
@@ -294,7 +295,7 @@ class SimNode(Node):
             linear_velocity=np.asarray(self.velocity, float),
             angular_velocity=np.asarray(self.angular_velocity, float),
         )
-        self.pub_odom.publish(state_to_odometry(state, stamp, "map", "base_link"))
+        self.pub_odom.publish(state_to_odometry(state, stamp, MAP_FRAME, BASE_FRAME))
 
     def _publish_diagnostics(self) -> None:
         figures = {
