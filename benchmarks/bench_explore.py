@@ -366,6 +366,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="run seeds")
     p.add_argument("--replay-thresholds", type=float, nargs="*", default=[0.1, 0.25, 0.5],
                    help="thresholds the termination rule is replayed with on the PI runs")
+    p.add_argument("--replay-patience", type=int, nargs="*", default=[],
+                   help="more patience values the rule is replayed with")
     p.add_argument("--rule-profile", default=None,
                    help="profile whose threshold/patience are replayed (default: --profile)")
     p.add_argument("--out", type=Path, default=None, help="default runs/bench_explore-<time>")
@@ -447,8 +449,7 @@ def main(argv: Sequence[str] | None = None) -> int:
           "candidate minus best flown group)\n\n" + information_table(runs) + "\n")
     pi_params = load_profile(args.rule_profile or args.profile)["planner"]
     thresholds = sorted({float(pi_params.get("threshold", 0.15)), *args.replay_thresholds})
-    patience = int(pi_params.get("patience", 5))
-    if patience < 100:
+    for patience in sorted({int(pi_params.get("patience", 5)), *args.replay_patience}):
         print(f"Termination rule replayed on the PI runs (patience {patience}; fired at: "
               "distance, objects found)\n\n"
               + rule_table(runs, thresholds, patience,

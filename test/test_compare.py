@@ -257,7 +257,7 @@ def test_bench_explore_replays_the_rule_and_the_information_trend():
     rows = tuple(
         SimpleNamespace(iteration=i, best_pi=b, reference_pi=r, distance_m=3.0 * i,
                         objects_found=2 * i)
-        for i, (b, r) in enumerate(zip(best, ref))
+        for i, (b, r) in enumerate(zip(best, ref, strict=True))
     )
     run = SimpleNamespace(iterations=rows, objects_total=20, planner="pi", scene="s", seed=0)
     # Excess 2.0 (raw best), 0.2, 0.1, 0.3, 0.1, 0.05: low twice in a row first at 3.

@@ -605,8 +605,10 @@ class PIPlanner:
     def _discounted(
         self, proposal: CandidateSet, total: npt.NDArray[np.float64]
     ) -> tuple[npt.NDArray[np.float64], int]:
-        """(N,) ``information * exp(-distance_discount * L) - distance_cost * L`` (L: path
-        length) and its argmax."""
+        """(N,) ``information * exp(-distance_discount * L) - distance_cost * L``, argmax.
+
+        L is each candidate's path length, m.
+        """
         lam, cost = self.information.distance_discount, self.information.distance_cost
         if lam > 0 or cost > 0:
             lengths = np.array([c.length for c in proposal.candidates[: len(total)]])
