@@ -53,7 +53,10 @@ def test_stop_all_escalates_when_sigint_is_ignored(tmp_path) -> None:
 
 def test_stop_one_child_keeps_the_others_and_is_not_reported_dead(tmp_path) -> None:
     sup = Supervisor(log_dir=tmp_path)
-    child = "import time; print('ready', flush=True); time.sleep(30)"
+    # A shell's background job (nohup ... &) inherits SIGINT ignored; Python then installs no
+    # KeyboardInterrupt handler, so the child restores it.
+    child = ("import signal, time; signal.signal(signal.SIGINT, signal.default_int_handler); "
+             "print('ready', flush=True); time.sleep(30)")
     sup.start("a", ["python", "-c", child])
     sup.start("b", ["python", "-c", child])
     try:
@@ -66,7 +69,7 @@ def test_stop_one_child_keeps_the_others_and_is_not_reported_dead(tmp_path) -> N
         ):
             time.sleep(0.05)
         # SIGINT ends a sleeping Python child (KeyboardInterrupt re-raised as the signal).
-        assert sup.stop("a", timeout_s=20) in (-signal.SIGINT, 1)  # 5 s failed under load
+        assert sup.stop("a", timeout_s=20) in (-signal.SIGINT, 1)
         assert not _alive(sup.pid("a")) and _alive(sup.pid("b"))
         assert sup.poll() is None
     finally:
