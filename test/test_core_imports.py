@@ -61,6 +61,7 @@ def test_core_modules_do_not_import_rclpy():
     for pkg in PACKAGES:
         assert pkg in report["modules"]
     assert "ap_msgs_py.image" in report["modules"]
+    assert "ap_planner.render_round" in report["modules"]  # the node's render-round core
     assert "ap_msgs_py.runtime" not in report["modules"]
     assert report["rclpy_by"] is None, (
         f"importing {report['rclpy_by']} pulled in rclpy; only node.py/runtime.py may"

@@ -237,3 +237,14 @@ def load_checkpoint(
     if overrides:
         cfg = dataclasses.replace(cfg, **overrides)
     return restore_checkpoint(Trainer(cfg, device=device), path)
+
+
+__all__ = [
+    "FORMAT",
+    "READABLE_FORMATS",
+    "TRAINING_MEANING",
+    "config_from_primitive",
+    "load_checkpoint",
+    "restore_checkpoint",
+    "save_checkpoint",
+]

@@ -323,3 +323,12 @@ FORMAT_1_SETTINGS: dict[str, object] = {
 extrapolate the same fog there), no background term, one hash design for all members, a
 bootstrap redrawn at every arrival. `dataclasses.replace(cfg, **FORMAT_1_SETTINGS)` restores
 the old behaviour (the benchmark's and tests' 'old' variant)."""
+
+
+__all__ = [
+    "FORMAT_1_SETTINGS",
+    "MapperConfig",
+    "cpu_has_amx_bf16",
+    "resolve_device",
+    "resolve_precision",
+]

@@ -240,3 +240,9 @@ class Ensemble(nn.Module):
                 _, logits = member.heads(geo, d)
                 total[i:i + chunk] += torch.softmax(logits, dim=-1).cpu()
         return total.argmax(dim=-1)
+
+
+__all__ = [
+    "Ensemble",
+    "LockFactory",
+]

@@ -3,3 +3,8 @@
 
 class MapperError(ValueError):
     """Raised by the mapper cores on bad input (the message names the thing, expected, got)."""
+
+
+__all__ = [
+    "MapperError",
+]

@@ -106,3 +106,10 @@ def evaluate(
     return evaluate_renders(
         renders, frames, min_rgb_var=cfg.min_rgb_var, min_depth_var=cfg.min_depth_var
     )
+
+
+__all__ = [
+    "EvaluationResult",
+    "evaluate",
+    "evaluate_renders",
+]

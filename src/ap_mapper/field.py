@@ -163,3 +163,11 @@ class SemanticField(nn.Module):
         sigma, geo = self.density(x)
         rgb, logits = self.heads(geo, d)
         return FieldOutput(sigma, rgb, logits)
+
+
+__all__ = [
+    "FieldOutput",
+    "SemanticField",
+    "sh_encode",
+    "trunc_exp",
+]

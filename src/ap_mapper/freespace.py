@@ -147,3 +147,14 @@ def occupied_centers(vox: VoxelState) -> np.ndarray:
     """(n_occupied, 3) float32 occupied-voxel centres, metres."""
     ijk = np.argwhere(vox.state == OCCUPIED)
     return (vox.origin + (ijk + 0.5) * vox.voxel_size).astype(np.float32)
+
+
+__all__ = [
+    "VOXEL_DTYPE",
+    "VoxelState",
+    "classify_voxels",
+    "height_slice",
+    "occupied_centers",
+    "occupied_voxels",
+    "planning_obstacles",
+]

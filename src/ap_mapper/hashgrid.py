@@ -189,3 +189,9 @@ class HashGrid(nn.Module):
                 self.accumulate_in_place,
             ))
         return outs[0] if len(outs) == 1 else torch.cat(outs, dim=-1)
+
+
+__all__ = [
+    "HashGrid",
+    "member_hash_design",
+]

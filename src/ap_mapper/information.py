@@ -8,11 +8,17 @@ variance (mean of the members' variances + variance of their means); classes are
 termination probability (the probability that the ray ends before `far`; the Bernoulli
 entropy of its complement, the probability that it reaches `far`, is the same). All entropies
 in nats; per-view values are pixel means.
+
+The modality order, the field names and the numpy definition of these entropies (with their
+floors) live in ``ap_msgs_py.render_info``, the render-info wire schema shared with the
+planner. The formulas are evaluated here again on torch tensors because the renders are
+tensors on the training device (possibly a GPU) and an ensemble renders many views a round:
+converting to float64 numpy first would copy every member's per-pixel renders to the host.
+The constants are the schema's, and test/test_msgs_render_info.py checks that both agree.
 """
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numpy as np
@@ -20,9 +26,22 @@ import torch
 from torch import Tensor
 
 from ap_mapper.rendering import RenderOutput
+from ap_msgs_py.render_info import (
+    BERNOULLI_FLOOR,
+    CATEGORICAL_FLOOR,
+    LOG_2PI_E,
+    MODALITIES,
+    entropy_field,
+)
 
-MODALITIES = ("rgb", "depth", "semantic", "occupancy")
-_LOG_2PIE = math.log(2 * math.pi * math.e)
+__all__ = [
+    "MODALITIES",
+    "PixelEntropies",
+    "ViewInformation",
+    "pixel_entropies",
+    "render_information",
+    "view_information",
+]
 
 
 class PixelEntropies(NamedTuple):
@@ -36,6 +55,18 @@ class PixelEntropies(NamedTuple):
     semantic_conditional: Tensor
     occupancy_marginal: Tensor
     occupancy_conditional: Tensor
+
+    def information(self, modality: str) -> Tensor:
+        """(...) marginal minus conditional entropy of a modality per pixel, nats."""
+        if modality not in MODALITIES:
+            raise ValueError(f"modality must be one of {MODALITIES}, got {modality!r}")
+        return getattr(self, entropy_field(modality, "marginal")) - getattr(
+            self, entropy_field(modality, "conditional")
+        )
+
+    def total_information(self) -> Tensor:
+        """(...) unweighted sum over modalities of the predictive information, nats."""
+        return sum(self.information(m) for m in MODALITIES)
 
 
 class ViewInformation(NamedTuple):
@@ -56,20 +87,28 @@ class ViewInformation(NamedTuple):
         """(B,) marginal minus conditional entropy of a modality (predictive information)."""
         if modality not in MODALITIES:
             raise ValueError(f"modality must be one of {MODALITIES}, got {modality!r}")
-        return getattr(self, f"{modality}_marginal") - getattr(self, f"{modality}_conditional")
+        return getattr(self, entropy_field(modality, "marginal")) - getattr(
+            self, entropy_field(modality, "conditional")
+        )
+
+    def entropies(self) -> tuple[np.ndarray, np.ndarray]:
+        """(B, 4) marginal and (B, 4) conditional entropies in :data:`MODALITIES` order."""
+        marg = np.stack([getattr(self, entropy_field(m, "marginal")) for m in MODALITIES], -1)
+        cond = np.stack([getattr(self, entropy_field(m, "conditional")) for m in MODALITIES], -1)
+        return marg, cond
 
 
 def _gaussian_entropy(var: Tensor) -> Tensor:
-    return 0.5 * (_LOG_2PIE + torch.log(var))
+    return 0.5 * (LOG_2PI_E + torch.log(var))
 
 
 def _categorical_entropy(p: Tensor) -> Tensor:
-    p = p.clamp(min=1e-12)
+    p = p.clamp(min=CATEGORICAL_FLOOR)
     return -(p * torch.log(p)).sum(dim=-1)
 
 
 def _bernoulli_entropy(p: Tensor) -> Tensor:
-    p = p.clamp(1e-6, 1 - 1e-6)
+    p = p.clamp(BERNOULLI_FLOOR, 1 - BERNOULLI_FLOOR)
     return -(p * torch.log(p) + (1 - p) * torch.log(1 - p))
 
 

@@ -305,3 +305,12 @@ class KeyframeStore:
             self.boot_counts[:, :n] = state["boot_counts"]
             self.K = np.asarray(state["K"], np.float64) if n else None
             self.count = int(state["count"])
+
+
+__all__ = [
+    "Frame",
+    "KeyframeStore",
+    "RayBatch",
+    "downsample_frame",
+    "validate_frame",
+]

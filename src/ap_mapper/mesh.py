@@ -98,3 +98,11 @@ def write_ply(mesh: Mesh, path: str | os.PathLike) -> Path:
         fh.write(v.tobytes())
         fh.write(f.tobytes())
     return path
+
+
+__all__ = [
+    "Mesh",
+    "extract_mesh",
+    "palette",
+    "write_ply",
+]

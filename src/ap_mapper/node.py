@@ -31,34 +31,24 @@ from ap_mapper.freespace import (
     occupied_voxels,
     planning_obstacles,
 )
-from ap_mapper.information import MODALITIES, pixel_entropies, render_information
+from ap_mapper.information import pixel_entropies, render_information
 from ap_mapper.keyframes import Frame
 from ap_mapper.trainer import Trainer
 from ap_msgs_py import topics
-from ap_msgs_py.camera import CameraModel, camera_info_to_model
+from ap_msgs_py.camera import CameraModel, camera_info_to_model, scale_intrinsics
 from ap_msgs_py.diagnostics import figures_to_diagnostics
 from ap_msgs_py.geometry import pose_array_to_matrices, pose_stamped_to_matrix
 from ap_msgs_py.image import array_to_image, image_to_array
 from ap_msgs_py.occupancy import grid_to_occupancy
 from ap_msgs_py.point_cloud import array_to_cloud
+from ap_msgs_py.render_info import RENDER_INFO_DTYPE, RenderInfo, render_info_to_cloud
 from ap_msgs_py.runtime import declare_config, qos, run_nodes, stamp_to_ns
 from ap_msgs_py.sync import ExactStampSynchronizer
 
-INFO_DTYPE = np.dtype(
-    [("x", np.float32), ("y", np.float32), ("z", np.float32)]
-    + [(f"{m}_{k}", np.float32) for m in MODALITIES for k in ("marginal", "conditional")]
-)
-"""Fields of /mapper/render/info (docs/INTERFACES.md)."""
+INFO_DTYPE = RENDER_INFO_DTYPE
+"""Fields of /mapper/render/info (``ap_msgs_py.render_info``, docs/INTERFACES.md)."""
 
 _KEYS = ("color", "depth", "semantic", "pose")
-
-
-def scale_intrinsics(model: CameraModel, width: int, height: int) -> np.ndarray:
-    """(3, 3) intrinsics of the camera at another resolution (same field of view)."""
-    K = np.array(model.K, dtype=np.float64)
-    sx, sy = width / model.width, height / model.height
-    K[0, 0], K[0, 2], K[1, 1], K[1, 2] = K[0, 0] * sx, K[0, 2] * sx, K[1, 1] * sy, K[1, 2] * sy
-    return K
 
 
 def observation_to_frame(m: dict, cam: CameraModel) -> Frame:
@@ -250,11 +240,10 @@ class MapperNode(Node):
         except (MapperError, ValueError) as err:
             self._drop(f"render request {rid}", str(err), request=True)
             return
-        out = np.zeros(n, INFO_DTYPE)
-        out["x"], out["y"], out["z"] = T[:, 0, 3], T[:, 1, 3], T[:, 2, 3]
-        for name in INFO_DTYPE.names[3:]:
-            out[name] = getattr(info, name)
-        cloud = array_to_cloud(out, msg.header.stamp, msg.header.frame_id or self.cfg.frame_id)
+        cloud = render_info_to_cloud(
+            RenderInfo(T[:, :3, 3], *info.entropies()),
+            msg.header.stamp, msg.header.frame_id or self.cfg.frame_id,
+        )
         self.info_pub.publish(cloud)
 
     def _on_image(self, msg: PoseStamped) -> None:
@@ -272,7 +261,7 @@ class MapperNode(Node):
             return
         ent = pixel_entropies(r_info, min_rgb_var=self.cfg.min_rgb_var,
                               min_depth_var=self.cfg.min_depth_var)
-        pi = sum(ent[2 * i] - ent[2 * i + 1] for i in range(len(MODALITIES)))[0]
+        pi = ent.total_information()[0]
         rgb = (r.rgb.mean(0)[0].clamp(0, 1) * 255 + 0.5).to(torch.uint8).numpy()
         depth = r.depth.mean(0)[0].numpy().astype(np.float32)
         sem = r.semantic.mean(0)[0].argmax(-1).numpy().astype(np.uint16)

@@ -25,6 +25,7 @@ import numpy.typing as npt
 from sklearn.cluster import DBSCAN
 
 from ap_mapper.errors import MapperError
+from ap_msgs_py.camera import back_project, pixel_rays
 
 __all__ = [
     "DETECTION_DTYPE",
@@ -199,7 +200,7 @@ class SemanticVoxelMap:
             raise MapperError(f"pixel_stride must be >= 1, got {pixel_stride}")
         s = int(pixel_stride)
         h, w = depth.shape
-        vs, us = np.mgrid[0:h:s, 0:w:s]
+        rays = pixel_rays(K, w, h)[::s, ::s]
         d = depth[::s, ::s].astype(np.float64)
         c = semantic[::s, ::s].astype(np.int64)
         with np.errstate(invalid="ignore"):
@@ -211,10 +212,7 @@ class SemanticVoxelMap:
                 "(raise n_classes)"
             )
         d, c = d[valid], c[valid]
-        x = (us[valid] + 0.5 - K[0, 2]) / K[0, 0] * d
-        y = (vs[valid] + 0.5 - K[1, 2]) / K[1, 1] * d
-        p_cam = np.stack([x, y, d], axis=1)
-        points = p_cam @ T[:3, :3].T + T[:3, 3]
+        points = back_project(d, rays[valid], T)
         self.frames += 1
         return self._add_points(points, c)
 

@@ -215,3 +215,10 @@ class ObservedGrid(VoxelIndexer):
             F.pad(-dil, (radius,) * 6, value=-1.0), k, stride=1, padding=0
         )
         return (ero > 0.5).reshape(-1) | self.observed
+
+
+__all__ = [
+    "ObservedGrid",
+    "OccupancyGrid",
+    "VoxelIndexer",
+]

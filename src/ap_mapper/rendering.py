@@ -129,6 +129,9 @@ def pixel_rays(
 ) -> Rays:
     """Rays through pixel centres (INTERFACES.md convention).
 
+    The float32 torch twin of ``ap_msgs_py.camera.pixel_rays`` (same formula, on the rays'
+    device), normalised; test/test_msgs_camera.py checks that the two agree.
+
     Args:
         u: (R,) pixel columns (float or int).
         v: (R,) pixel rows.
@@ -613,3 +616,25 @@ def _render_open(
     else:
         semantic = (acc + eps / c) / (opacity[:, None] + eps)
     return RenderOutput(color, depth, semantic, rgb_var, depth_var, opacity)
+
+
+__all__ = [
+    "UNKNOWN_RGB",
+    "UNKNOWN_RGB_VAR",
+    "Background",
+    "Field",
+    "RayMarch",
+    "Rays",
+    "RenderOutput",
+    "Samples",
+    "UnknownPrior",
+    "camera_rays",
+    "composite",
+    "march_rays",
+    "pixel_rays",
+    "ray_aabb",
+    "render_rays",
+    "sample_rays",
+    "solid_prior",
+    "weights_from_density",
+]

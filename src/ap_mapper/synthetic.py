@@ -8,6 +8,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ap_mapper.keyframes import Frame
+from ap_msgs_py.camera import look_pose, pixel_rays
 
 _PALETTE = np.array(
     [[0, 0, 0], [200, 60, 60], [60, 200, 60], [60, 60, 200], [200, 200, 60], [200, 60, 200],
@@ -41,11 +42,7 @@ class BoxRoom:
         self, width: int, height: int, K: npt.NDArray[np.float64], T_world_cam: np.ndarray
     ) -> Frame:
         """Raycast one frame (INTERFACES.md conventions: optical-axis depth, uint16 classes)."""
-        vv, uu = np.meshgrid(np.arange(height), np.arange(width), indexing="ij")
-        d_cam = np.stack(
-            [(uu + 0.5 - K[0, 2]) / K[0, 0], (vv + 0.5 - K[1, 2]) / K[1, 1],
-             np.ones_like(uu, dtype=np.float64)], axis=-1,
-        ).reshape(-1, 3)
+        d_cam = pixel_rays(K, width, height).reshape(-1, 3)
         d = d_cam @ np.asarray(T_world_cam)[:3, :3].T
         o = np.asarray(T_world_cam)[:3, 3]
         inv = 1.0 / np.where(np.abs(d) < 1e-12, 1e-12, d)
@@ -80,17 +77,6 @@ def intrinsics(width: int, height: int, hfov_deg: float = 90.0) -> npt.NDArray[n
     return np.array([[f, 0, width / 2], [0, f, height / 2], [0, 0, 1.0]])
 
 
-def look_pose(position: npt.ArrayLike, yaw: float, pitch: float = 0.0) -> np.ndarray:
-    """(4, 4) T_world_cam of an optical frame at `position` looking along yaw (rad, about z)."""
-    cy, sy, cp, sp = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch)
-    fwd = np.array([cy * cp, sy * cp, sp])
-    right = np.array([sy, -cy, 0.0])
-    down = np.cross(fwd, right)
-    T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = right, down, fwd, position
-    return T
-
-
 def spin_poses(
     position: npt.ArrayLike, n: int, pitch: float = 0.0, offset: float = 0.0
 ) -> np.ndarray:
@@ -120,3 +106,12 @@ def two_rooms() -> BoxRoom:
             ((3.4, 0.9, 0.0), (4.4, 1.8, 1.5)),
         ),
     )
+
+
+__all__ = [
+    "BoxRoom",
+    "intrinsics",
+    "look_pose",
+    "spin_poses",
+    "two_rooms",
+]

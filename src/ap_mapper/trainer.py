@@ -259,3 +259,9 @@ class Trainer:
         """Raise MapperError when nothing was observed yet."""
         if len(self.keyframes) == 0:
             raise MapperError("the mapper has no keyframes yet")
+
+
+__all__ = [
+    "StepStats",
+    "Trainer",
+]

@@ -1,8 +1,22 @@
-"""sensor_msgs/CameraInfo <-> CameraModel (pinhole intrinsics: width, height, K).
+"""The camera conventions: CameraInfo <-> CameraModel, the optical frame, pixel rays.
 
-Pixel (u, v) (column, row) has its ray through ``((u + 0.5 - cx) / fx, (v + 0.5 - cy) / fy,
-1)`` in the optical frame (z forward, x right, y down). Messages written here use the
-``plumb_bob`` model with zero distortion, ``R = I`` and ``P = [K | 0]``.
+The one place the project's camera geometry is written down; ap_sim, ap_mapper and ap_planner
+all call it (docs/INTERFACES.md):
+
+- **Optical frame** (REP 103): z forward, x right, y down. A camera looking along heading
+  ``yaw`` (radians about world z, 0 = +x) has the rotation ``Rz(yaw) @ R_BODY_OPTICAL``:
+  z forward = (cos yaw, sin yaw, 0), x right = (sin yaw, -cos yaw, 0), y down = (0, 0, -1).
+  ``R_BODY_OPTICAL`` is :data:`ap_msgs_py.frames.R_LINK_OPTICAL` (the TF edge
+  ``camera_link -> camera_optical_frame``).
+- **Pixel rays**: pixel (u, v) (column, row) looks along ``((u + 0.5 - cx) / fx,
+  (v + 0.5 - cy) / fy, 1)`` in the optical frame, so depth along the optical axis times the
+  ray is the camera-frame point (:func:`back_project`).
+- **Intrinsics scaling**: the same camera at another resolution keeps its field of view
+  (:func:`scale_intrinsics`).
+
+Messages written here use the ``plumb_bob`` model with zero distortion, ``R = I`` and
+``P = [K | 0]``. ``ap_mapper.rendering.pixel_rays`` is the torch twin of :func:`pixel_rays`
+(float32 tensors on the training device); test/test_msgs_camera.py checks that they agree.
 """
 
 from __future__ import annotations
@@ -15,10 +29,16 @@ import numpy.typing as npt
 from sensor_msgs.msg import CameraInfo
 
 from ap_msgs_py.errors import fail
+from ap_msgs_py.frames import R_LINK_OPTICAL
 from ap_msgs_py.stamps import StampLike, make_header
 
 DISTORTION_MODEL = "plumb_bob"
 """Distortion model written into CameraInfo."""
+
+R_BODY_OPTICAL = R_LINK_OPTICAL
+"""(3, 3) rotation optical frame (z fwd, x right, y down) -> body / camera_link frame (x
+forward, y left, z up): the optical axis looks along body x. The same matrix as
+:data:`ap_msgs_py.frames.R_LINK_OPTICAL`."""
 
 
 class CameraModel(NamedTuple):
@@ -135,10 +155,130 @@ def model_to_camera_info(
     )
 
 
+def yaw_rotations(yaw: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """(N, 3, 3) rotations about world z by ``yaw`` (N,) radians (body -> world, level)."""
+    psi = np.asarray(yaw, dtype=np.float64).reshape(-1)
+    c, s = np.cos(psi), np.sin(psi)
+    z, o = np.zeros_like(psi), np.ones_like(psi)
+    return np.stack(
+        [np.stack([c, -s, z], 1), np.stack([s, c, z], 1), np.stack([z, z, o], 1)], axis=1
+    )
+
+
+def optical_poses(
+    position: npt.ArrayLike, R_body: npt.ArrayLike
+) -> npt.NDArray[np.float64]:
+    """(N, 4, 4) T_world_cam of optical frames whose camera_link has attitude ``R_body``.
+
+    Args:
+        position: (N, 3) optical centres, metres.
+        R_body: (N, 3, 3) rotations camera_link (x along the optical axis, z up) -> world.
+
+    Returns:
+        (N, 4, 4) float64 poses, rotation ``R_body @ R_BODY_OPTICAL``.
+    """
+    p = np.asarray(position, dtype=np.float64).reshape(-1, 3)
+    R = np.asarray(R_body, dtype=np.float64).reshape(-1, 3, 3)
+    T = np.tile(np.eye(4), (len(p), 1, 1))
+    T[:, :3, :3] = R @ R_BODY_OPTICAL
+    T[:, :3, 3] = p
+    return T
+
+
+def yaw_optical_poses(position: npt.ArrayLike, yaw: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """(N, 4, 4) T_world_cam of level cameras at ``position`` (N, 3) m looking along ``yaw``.
+
+    Optical frame: z forward = (cos yaw, sin yaw, 0), x right = (sin yaw, -cos yaw, 0),
+    y down = (0, 0, -1) (exactly: the rotation is ``Rz(yaw) @ R_BODY_OPTICAL``).
+    """
+    return optical_poses(position, yaw_rotations(yaw))
+
+
+def yaw_optical_pose(position: npt.ArrayLike, yaw: float) -> npt.NDArray[np.float64]:
+    """(4, 4) T_world_cam of a level camera at ``position`` (3,) m looking along ``yaw`` rad."""
+    return yaw_optical_poses(position, yaw)[0]
+
+
+def look_pose(
+    position: npt.ArrayLike, yaw: float, pitch: float = 0.0
+) -> npt.NDArray[np.float64]:
+    """(4, 4) T_world_cam looking along ``yaw`` (about z) tilted up by ``pitch``, radians.
+
+    x right stays horizontal, z forward = (cos yaw cos pitch, sin yaw cos pitch, sin pitch)
+    and y down = z x x (a cross product, so at pitch 0 it equals :func:`yaw_optical_pose` to
+    rounding: ``-(c^2 + s^2)`` rather than exactly -1). Used by the synthetic test scenes.
+    """
+    cy, sy, cp, sp = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch)
+    fwd = np.array([cy * cp, sy * cp, sp])
+    right = np.array([sy, -cy, 0.0])
+    down = np.cross(fwd, right)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = right, down, fwd, position
+    return T
+
+
+def pixel_rays(K: npt.ArrayLike, width: int, height: int) -> npt.NDArray[np.float64]:
+    """(H, W, 3) float64 optical-frame rays ``((u + 0.5 - cx) / fx, (v + 0.5 - cy) / fy, 1)``.
+
+    Not normalised: z = 1, so a depth along the optical axis times the ray is the point.
+
+    Args:
+        K: (3, 3) intrinsics, pixels.
+        width: W, pixels.
+        height: H, pixels.
+    """
+    k = np.asarray(K, dtype=np.float64)
+    u = (np.arange(int(width)) + 0.5 - k[0, 2]) / k[0, 0]
+    v = (np.arange(int(height)) + 0.5 - k[1, 2]) / k[1, 1]
+    gu, gv = np.meshgrid(u, v)
+    return np.stack([gu, gv, np.ones_like(gu)], axis=-1)
+
+
+def back_project(
+    depth: npt.ArrayLike, rays: npt.ArrayLike, T_world_cam: npt.ArrayLike
+) -> npt.NDArray[np.float64]:
+    """(N, 3) world points of depths along the optical axis.
+
+    Args:
+        depth: (N,) metres along the optical axis (z of the point in the optical frame).
+        rays: (N, 3) optical-frame rays with z = 1 (rows of :func:`pixel_rays`).
+        T_world_cam: (4, 4) optical-frame pose in the world.
+
+    Returns:
+        (N, 3) float64 points ``(depth * ray) @ R.T + t``, metres.
+    """
+    d = np.asarray(depth, dtype=np.float64).reshape(-1)
+    T = np.asarray(T_world_cam, dtype=np.float64)
+    p_cam = np.asarray(rays, dtype=np.float64).reshape(-1, 3) * d[:, None]
+    return p_cam @ T[:3, :3].T + T[:3, 3]
+
+
+def scale_intrinsics(
+    model: CameraModel, width: int, height: int
+) -> npt.NDArray[np.float64]:
+    """(3, 3) intrinsics of ``model``'s camera at ``width`` x ``height`` (same field of view).
+
+    fx and cx scale by ``width / model.width``, fy and cy by ``height / model.height``.
+    """
+    K = np.array(model.K, dtype=np.float64)
+    sx, sy = width / model.width, height / model.height
+    K[0, 0], K[0, 2], K[1, 1], K[1, 2] = K[0, 0] * sx, K[0, 2] * sx, K[1, 1] * sy, K[1, 2] * sy
+    return K
+
+
 __all__ = [
     "DISTORTION_MODEL",
+    "R_BODY_OPTICAL",
     "CameraModel",
+    "back_project",
     "camera_info_to_model",
     "check_model",
+    "look_pose",
     "model_to_camera_info",
+    "optical_poses",
+    "pixel_rays",
+    "scale_intrinsics",
+    "yaw_optical_pose",
+    "yaw_optical_poses",
+    "yaw_rotations",
 ]

@@ -23,6 +23,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy import ndimage
 
+from ap_msgs_py.camera import pixel_rays
 from ap_msgs_py.occupancy import FREE, OCCUPIED, UNKNOWN, GridMap
 
 from .config import BaselineConfig, GridConfig, MinSnapConfig, PlannerConfig, SamplingConfig
@@ -109,9 +110,7 @@ class ObservedGrid:
                 f"need depth (H, W), K (3, 3), T (4, 4); got {depth.shape}, {K.shape}, {T.shape}"
             )
         h, w = depth.shape
-        u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
-        rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], -1)
-        rays = rays.reshape(-1, 3)
+        rays = pixel_rays(K, w, h).reshape(-1, 3)
         z = depth.reshape(-1)
         valid = ~np.isnan(z) & (z > 0)
         norm = np.linalg.norm(rays, axis=1)

@@ -8,6 +8,10 @@ Modalities are combined with weights (paper: 1, 1, 3, 2 for rgb, depth, semantic
 occupancy), and a trajectory's score is the **mean** over its views (default) or the sum.
 The mean keeps the threshold in nats per view, independent of how many views are sampled;
 the choice between candidates is the same either way (every candidate has M views).
+
+The render-info wire schema (field names, modality order :data:`MODALITIES`) and the entropy
+formulas (:func:`gaussian_entropy`, :func:`categorical_entropy`, :func:`bernoulli_entropy`)
+are ``ap_msgs_py.render_info``'s, re-exported here.
 """
 
 from __future__ import annotations
@@ -17,6 +21,16 @@ from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
+
+from ap_msgs_py.errors import MsgError
+from ap_msgs_py.render_info import (
+    ENTROPY_FIELDS,
+    MODALITIES,
+    bernoulli_entropy,
+    categorical_entropy,
+    gaussian_entropy,
+    unpack_entropies,
+)
 
 from .config import InformationConfig
 from .errors import PlannerError
@@ -34,10 +48,6 @@ __all__ = [
     "score_views",
 ]
 
-MODALITIES = ("rgb", "depth", "semantic", "occupancy")
-_LOG_2PI_E = float(np.log(2.0 * np.pi * np.e))
-
-
 class ViewEntropies(NamedTuple):
     """Per-view entropies in modality order (rgb, depth, semantic, occupancy), nats."""
 
@@ -48,7 +58,7 @@ class ViewEntropies(NamedTuple):
 
     @classmethod
     def from_structured(cls, arr: np.ndarray) -> ViewEntropies:
-        """From the render-info cloud's structured array.
+        """From the render-info cloud's structured array (``ap_msgs_py.render_info``).
 
         The fields are ``<modality>_marginal`` and ``<modality>_conditional`` (see
         docs/INTERFACES.md).
@@ -58,14 +68,12 @@ class ViewEntropies(NamedTuple):
         """
         names = arr.dtype.names or ()
         try:
-            marg = np.stack([arr[f"{m}_marginal"] for m in MODALITIES], axis=-1)
-            cond = np.stack([arr[f"{m}_conditional"] for m in MODALITIES], axis=-1)
-        except (KeyError, ValueError) as err:
+            marg, cond = unpack_entropies(arr)
+        except MsgError as err:
             raise PlannerError(
-                f"render info lacks entropy fields: has {names}, expected "
-                f"{[f'{m}_{k}' for m in MODALITIES for k in ('marginal', 'conditional')]}"
+                f"render info lacks entropy fields: has {names}, expected {list(ENTROPY_FIELDS)}"
             ) from err
-        return cls(marg.astype(np.float64), cond.astype(np.float64))
+        return cls(marg, cond)
 
 
 def predictive_information(entropies: ViewEntropies) -> npt.NDArray[np.float64]:
@@ -174,20 +182,3 @@ class Termination:
             self.low_count = self.low_count + 1 if best < self.level else 0
             self.terminated = self.low_count >= self.patience
         return self.terminated
-
-
-def gaussian_entropy(variance: npt.ArrayLike) -> npt.NDArray[np.float64]:
-    """Differential entropy of a Gaussian of ``variance``, nats."""
-    return 0.5 * (_LOG_2PI_E + np.log(np.asarray(variance, dtype=np.float64)))
-
-
-def categorical_entropy(probs: npt.ArrayLike, axis: int = -1) -> npt.NDArray[np.float64]:
-    """Entropy of categorical distributions along ``axis``, nats."""
-    p = np.clip(np.asarray(probs, dtype=np.float64), 1e-12, 1.0)
-    return -(p * np.log(p)).sum(axis=axis)
-
-
-def bernoulli_entropy(p: npt.ArrayLike) -> npt.NDArray[np.float64]:
-    """Entropy of Bernoulli variables with success probability ``p``, nats."""
-    p = np.clip(np.asarray(p, dtype=np.float64), 1e-12, 1 - 1e-12)
-    return -(p * np.log(p) + (1 - p) * np.log(1 - p))

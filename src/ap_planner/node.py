@@ -4,13 +4,11 @@ A timer drives a small state machine; callbacks only translate messages and reco
 
 ``waiting`` (for the last trajectory's terminal status, the odometry, the occupancy slice
 and, if ``wait_train_steps`` > 0, a mapper diagnostics message received after that status
-with ``steps_since_last_frame >= wait_train_steps``) -> ``rendering`` (pi only: every
-candidate's views, then the already-flown reference views, in ``/mapper/render/views``
-requests of at most ``views_per_request`` poses — one request when they fit, so the whole
-round is scored on one model snapshot; header.stamp = request id, matched against
-``/mapper/render/info``; a reply not within ``render_timeout_s`` is re-sent
-``render_retries`` times, then the iteration falls back) -> publish -> ``waiting`` ...
--> ``terminated`` (diagnostics say so; no more trajectories).
+with ``steps_since_last_frame >= wait_train_steps``) -> ``rendering`` (pi only: a
+:class:`~ap_planner.render_round.RenderRound` decides the ``/mapper/render/views`` requests,
+matches the ``/mapper/render/info`` replies by stamp, retries after ``render_timeout_s`` and
+chooses or falls back; the node publishes its requests and feeds it replies and ticks)
+-> publish -> ``waiting`` ... -> ``terminated`` (diagnostics say so; no more trajectories).
 """
 
 from __future__ import annotations
@@ -55,7 +53,8 @@ from .baselines import BaselinePlanner, ObservedGrid
 from .config import PlannerConfig
 from .errors import PlannerError
 from .information import ViewEntropies
-from .planner import CandidateSet, IterationRecord, PIPlanner, path_poses
+from .planner import IterationRecord, PIPlanner, path_poses
+from .render_round import RenderRequest, RenderRound, RoundResult
 
 __all__ = ["PlannerNode", "main"]
 
@@ -108,13 +107,10 @@ class PlannerNode(Node):
         """Monotonic time by which the expected trajectory's terminal status must come."""
         self.terminated = False
         self._last_id = 0
-        # Rendering state (pi): the round's views and the replies to its requests so far.
-        self.proposal: CandidateSet | None = None
-        self.round_views = np.zeros((0, 4, 4))
-        self.scored: list[ViewEntropies] = []
-        self.request_id = 0
-        self.request_deadline_ns = 0
-        self.attempts = 0
+        # Rendering state (pi): requests, replies, retries and the choice of one round.
+        self.render_round = (
+            RenderRound(self.pi, cfg, new_id=self._unique_ns) if self.pi is not None else None
+        )
         self._pending_frames: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
 
         self.pub_traj = self.create_publisher(
@@ -244,61 +240,21 @@ class PlannerNode(Node):
         except PlannerError as err:
             self._error(f"could not integrate depth image: {err}")
 
-    def _pending_views(self) -> np.ndarray:
-        """Views of the next render request: the next ``views_per_request`` of the round."""
-        n = self.config.views_per_request
-        k = len(self.scored)
-        return self.round_views[k * n:(k + 1) * n]
-
-    def _requests_needed(self) -> int:
-        n = self.config.views_per_request
-        return -(-len(self.round_views) // n)
-
-    def _received(self) -> ViewEntropies:
-        """The entropies of every view replied to so far, in round order."""
-        return ViewEntropies(
-            np.concatenate([e.marginal for e in self.scored]),
-            np.concatenate([e.conditional for e in self.scored]),
-        )
-
     def _on_render_info(self, msg: PointCloud2) -> None:
-        if self.state != "rendering" or stamp_to_ns(msg.header.stamp) != self.request_id:
+        rnd = self.render_round
+        if self.state != "rendering" or rnd is None:
             return
-        views = self._pending_views()
+        request_id = stamp_to_ns(msg.header.stamp)
+        if not rnd.expects(request_id):
+            rnd.ignore(request_id)  # stale (re-sent since) or unknown: not even parsed
+            return
         try:
             ent = ViewEntropies.from_structured(cloud_to_array(msg).reshape(-1))
-            if len(ent.marginal) != len(views):
-                raise PlannerError(
-                    f"render reply has {len(ent.marginal)} points, expected {len(views)}"
-                )
+            requests = rnd.on_reply(request_id, ent, self._now_ns())
         except (MsgError, PlannerError) as err:
-            self._error(f"bad render reply {self.request_id}: {err}")
+            self._error(f"bad render reply {request_id}: {err}")
             return
-        self.scored.append(ent)
-        if len(self.scored) == self._requests_needed():
-            self._choose_scored()
-        else:
-            self._request(new=True)
-
-    def _choose_scored(self) -> None:
-        """Choose from the candidates' replies (and the reference views' when they came)."""
-        n_cand = sum(len(c.views) for c in self.proposal.candidates)
-        t_choose = time.monotonic()
-        got = self._received()
-        reference = None
-        if len(got.marginal) > n_cand:
-            reference = ViewEntropies(got.marginal[n_cand:], got.conditional[n_cand:])
-        try:
-            rec = self.pi.choose(
-                self.proposal,
-                ViewEntropies(got.marginal[:n_cand], got.conditional[:n_cand]),
-                reference,
-            )
-        except PlannerError as err:
-            self._error(f"scoring failed: {err}")
-            rec = self.pi.fallback(self.proposal, [], f"scoring failed ({err})")
-        self._plan_compute_s += time.monotonic() - t_choose
-        self._finish(rec)
+        self._render_step(requests)
 
     # ------------------------------------------------------------------ state machine
 
@@ -306,30 +262,7 @@ class PlannerNode(Node):
         if self.state == "terminated":
             return
         if self.state == "rendering":
-            if self._now_ns() >= self.request_deadline_ns:
-                if self.attempts <= self.config.render_retries:
-                    self.get_logger().warning(
-                        f"render reply {self.request_id} not within "
-                        f"{self.config.render_timeout_s} s; retry {self.attempts}/"
-                        f"{self.config.render_retries}"
-                    )
-                    self._request(new=False)
-                elif self.scored and len(self._received().marginal) >= sum(
-                    len(c.views) for c in self.proposal.candidates
-                ):
-                    self.get_logger().warning(
-                        "no reply for the reference views; the termination count is left as it "
-                        "was"
-                    )
-                    self._choose_scored()
-                else:
-                    self.fallbacks += 1
-                    rec = self.pi.fallback(
-                        self.proposal,
-                        self._complete_candidates(),
-                        f"no render reply after {self.config.render_retries + 1} tries",
-                    )
-                    self._finish(rec)
+            self._render_step(self.render_round.on_timeout(self._now_ns()))
             return
         if not self.sim_done and time.monotonic() > self.status_deadline:
             self._status_timed_out()
@@ -351,20 +284,6 @@ class PlannerNode(Node):
         self.sim_done_time_ns = self._now_ns()
         self._t_sim_done = time.monotonic()
         self._publish_diagnostics()
-
-    def _complete_candidates(self) -> list[ViewEntropies]:
-        """Per-candidate entropies of the leading candidates whose every view was replied."""
-        if not self.scored:
-            return []
-        got = self._received()
-        out, start = [], 0
-        for cand in self.proposal.candidates:
-            end = start + len(cand.views)
-            if end > len(got.marginal):
-                break
-            out.append(ViewEntropies(got.marginal[start:end], got.conditional[start:end]))
-            start = end
-        return out
 
     def _ready(self) -> bool:
         if not self.sim_done or self.body is None:
@@ -397,22 +316,37 @@ class PlannerNode(Node):
                 if proposal.spin_only:
                     self._finish(self.pi.spin_record(proposal))
                     return
-                self.proposal = proposal
-                self.round_views = np.concatenate([proposal.all_views(), proposal.reference])
-                self.scored = []
                 self.state = "rendering"
-                self._request(new=True)
+                self._render_step(self.render_round.start(proposal, self._now_ns()))
             else:
                 self._finish(self.baseline.plan(start, yaw0))
         except PlannerError as err:
             self._error(f"planning failed: {err}")
 
-    def _request(self, *, new: bool) -> None:
-        views = self._pending_views()
-        self.attempts = 1 if new else self.attempts + 1
-        self.request_id = self._unique_ns()
-        self.pub_views.publish(matrices_to_pose_array(views, self.request_id, "map"))
-        self.request_deadline_ns = self._now_ns() + int(self.config.render_timeout_s * 1e9)
+    def _render_step(self, requests: list[RenderRequest]) -> None:
+        """Publish the render round's requests; finish the iteration when the round is done."""
+        for req in requests:
+            if req.replaces is not None:
+                self.get_logger().warning(
+                    f"render reply {req.replaces} not within {self.config.render_timeout_s} s;"
+                    f" retry {req.attempt - 1}/{self.config.render_retries}"
+                )
+            self.pub_views.publish(matrices_to_pose_array(req.views, req.request_id, "map"))
+        if self.render_round.done and self.state == "rendering":
+            self._round_finished(self.render_round.result)
+
+    def _round_finished(self, result: RoundResult) -> None:
+        """Log and count how the round ended, then finish the iteration with its record."""
+        if result.ending == "reference_missing":
+            self.get_logger().warning(
+                "no reply for the reference views; the termination count is left as it was"
+            )
+        elif result.ending == "timed_out":
+            self.fallbacks += 1
+        if result.error:
+            self._error(f"scoring failed: {result.error}")
+        self._plan_compute_s += result.choose_s
+        self._finish(result.record)
 
     def _finish(self, rec: IterationRecord) -> None:
         total = time.monotonic() - self._t_plan_start
@@ -420,8 +354,6 @@ class PlannerNode(Node):
             self._plan_compute_s = total
         self.timing["plan_s"] = self._plan_compute_s
         self.timing["render_s"] = max(total - self._plan_compute_s, 0.0)
-        self.proposal = None
-        self.scored = []
         self.iteration = rec.iteration
         self.last_record = rec
         limit = self.config.max_iterations

@@ -22,6 +22,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy import ndimage
 
+from ap_msgs_py.camera import yaw_optical_poses
+
 from .config import (
     GridConfig,
     InformationConfig,
@@ -62,22 +64,13 @@ def camera_poses(position: npt.ArrayLike, yaw: npt.ArrayLike) -> npt.NDArray[np.
     """(N, 4, 4) T_world_cam of a gimbal-levelled camera at the body, looking along the heading.
 
     Optical frame: z forward = (cos yaw, sin yaw, 0), x right = (sin yaw, -cos yaw, 0),
-    y down = (0, 0, -1).
+    y down = (0, 0, -1) (``ap_msgs_py.camera.yaw_optical_poses``).
 
     Args:
         position: (N, 3) m.
         yaw: (N,) rad.
     """
-    p = np.asarray(position, dtype=np.float64).reshape(-1, 3)
-    y = np.asarray(yaw, dtype=np.float64).reshape(-1)
-    c, s = np.cos(y), np.sin(y)
-    T = np.zeros((len(y), 4, 4))
-    T[:, :3, 0] = np.stack([s, -c, np.zeros_like(y)], axis=-1)
-    T[:, 2, 1] = -1.0
-    T[:, :3, 2] = np.stack([c, s, np.zeros_like(y)], axis=-1)
-    T[:, :3, 3] = p
-    T[:, 3, 3] = 1.0
-    return T
+    return yaw_optical_poses(position, yaw)
 
 
 def path_poses(waypoints: npt.ArrayLike) -> npt.NDArray[np.float64]:

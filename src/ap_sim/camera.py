@@ -1,12 +1,12 @@
 """A pinhole RGB-D + semantic camera that ray casts a scene with Embree.
 
 One ray per pixel through ``((u + 0.5 - cx) / fx, (v + 0.5 - cy) / fy, 1)`` in the optical
-frame (z forward, x right, y down). The ray direction keeps z = 1 in the camera frame, so
-Embree's hit parameter is directly the depth along the optical axis (REP 118). Colour is
-the scene's surface colour times Lambertian shading from a fixed world-frame light plus
-ambient: view-independent, as a NeRF assumes, while the geometry still shows. The image is
-split into row blocks traced and shaded on the raycaster's thread pool (Embree releases
-the GIL, as do the numpy kernels of the shading).
+frame (z forward, x right, y down; ``ap_msgs_py.camera.pixel_rays``). The ray direction
+keeps z = 1 in the camera frame, so Embree's hit parameter is directly the depth along the
+optical axis (REP 118). Colour is the scene's surface colour times Lambertian shading from a
+fixed world-frame light plus ambient: view-independent, as a NeRF assumes, while the geometry
+still shows. The image is split into row blocks traced and shaded on the raycaster's thread
+pool (Embree releases the GIL, as do the numpy kernels of the shading).
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
+from ap_msgs_py.camera import pixel_rays
 from ap_sim.errors import SimError
 from ap_sim.scene import Scene, apply_pattern
 
@@ -88,11 +89,8 @@ class RaycastCamera:
         self.K = K
         self.ambient = float(ambient)
         self.background = np.asarray(background, np.uint8)
-        u = (np.arange(self.width) + 0.5 - K[0, 2]) / K[0, 0]
-        v = (np.arange(self.height) + 0.5 - K[1, 2]) / K[1, 1]
-        gu, gv = np.meshgrid(u, v)
         self._dirs_cam = (
-            np.stack([gu, gv, np.ones_like(gu)], axis=-1).reshape(-1, 3).astype(np.float32)
+            pixel_rays(K, self.width, self.height).reshape(-1, 3).astype(np.float32)
         )
         self._raycaster = scene.raycaster
         # Row blocks: one per thread, but at least 2048 rays each.
@@ -174,3 +172,11 @@ class RaycastCamera:
 
         self._raycaster.map_blocks(block, len(self._rows) - 1)
         return Frame(rgb, depth, semantic)
+
+
+__all__ = [
+    "LIGHT_DIRECTION",
+    "Frame",
+    "RaycastCamera",
+    "intrinsics_from_hfov",
+]

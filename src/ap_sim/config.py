@@ -75,3 +75,8 @@ class SimConfig:
                 f"spin_duration_s and wait_for_subscribers_s must be >= 0; got "
                 f"{self.spin_duration_s}, {self.wait_for_subscribers_s}"
             )
+
+
+__all__ = [
+    "SimConfig",
+]

@@ -118,3 +118,8 @@ class MeshDistance:
                 out[sel] = np.minimum.reduceat(d, np.cumsum(c) - c)
             first = last
         return out
+
+
+__all__ = [
+    "MeshDistance",
+]

@@ -6,3 +6,8 @@ class SimError(ValueError):
 
     Messages name the thing, what was expected and what was found.
     """
+
+
+__all__ = [
+    "SimError",
+]

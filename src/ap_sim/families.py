@@ -457,3 +457,18 @@ def generate_scene(family: str, seed: int = 0, config: FamilyConfig | None = Non
             f"{type(config).__name__}"
         )
     return generate(int(seed), config)
+
+
+__all__ = [
+    "FAMILIES",
+    "FamilyConfig",
+    "LoftConfig",
+    "OfficeConfig",
+    "PlanConfig",
+    "RingConfig",
+    "family_names",
+    "generate_loft",
+    "generate_office",
+    "generate_ring",
+    "generate_scene",
+]

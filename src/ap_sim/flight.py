@@ -20,8 +20,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy.spatial.transform import Rotation
 
+from ap_msgs_py.camera import optical_poses, yaw_rotations
 from ap_sim.errors import SimError
-from ap_sim.ground_truth import R_BODY_CAM
 from ap_sim.scene import DEFAULT_BODY_RADIUS, MAX_BODY_RADIUS, Scene
 
 GRAVITY = 9.81
@@ -230,7 +230,7 @@ def camera_poses(
     yaw: npt.ArrayLike,
     gimbal: bool = True,
 ) -> npt.NDArray[np.float64]:
-    """Optical-frame poses of the camera at the body's origin.
+    """Optical-frame poses of the camera at the body's origin (``ap_msgs_py.camera``).
 
     Args:
         position: (N, 3) body positions, metres.
@@ -241,19 +241,8 @@ def camera_poses(
     Returns:
         (N, 4, 4) T_world_cam.
     """
-    p = np.asarray(position, dtype=np.float64).reshape(-1, 3)
-    psi = np.asarray(yaw, dtype=np.float64).reshape(-1)
-    if gimbal:
-        c, s = np.cos(psi), np.sin(psi)
-        z, o = np.zeros_like(psi), np.ones_like(psi)
-        R = np.stack([np.stack([c, -s, z], 1), np.stack([s, c, z], 1), np.stack([z, z, o], 1)],
-                     axis=1)
-    else:
-        R = np.asarray(R_body, dtype=np.float64).reshape(-1, 3, 3)
-    T = np.tile(np.eye(4), (len(p), 1, 1))
-    T[:, :3, :3] = R @ R_BODY_CAM
-    T[:, :3, 3] = p
-    return T
+    R = yaw_rotations(yaw) if gimbal else R_body
+    return optical_poses(position, R)
 
 
 def _body_rates(R: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -398,3 +387,16 @@ def spin_states(
     zeros = np.zeros((n, 3))
     return SampledStates(t=t, position=p, velocity=zeros, acceleration=zeros, yaw=yaw,
                          yaw_rate=yaw_rate)
+
+
+__all__ = [
+    "GRAVITY",
+    "FlightConfig",
+    "FlightPlan",
+    "StatesLike",
+    "camera_poses",
+    "flat_attitude",
+    "plan_flight",
+    "spin_states",
+    "validate_states",
+]

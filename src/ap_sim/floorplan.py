@@ -552,3 +552,17 @@ def _rectangles(cells: np.ndarray, xs: np.ndarray, ys: np.ndarray):
         todo[i0:i1 + 1, j0:j1 + 1] = False
         out.append((float(xs[i0]), float(ys[j0]), float(xs[i1 + 1]), float(ys[j1 + 1])))
     return out
+
+
+__all__ = [
+    "DOOR_CLEARANCE",
+    "DOOR_END_MARGIN",
+    "DOOR_SIDE_CLEARANCE",
+    "OPEN_CLEARANCE",
+    "Door",
+    "FloorPlan",
+    "PlanRoom",
+    "Structure",
+    "Wall",
+    "build_structure",
+]

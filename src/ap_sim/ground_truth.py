@@ -11,6 +11,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.optimize import linear_sum_assignment
 
+from ap_msgs_py.camera import R_BODY_OPTICAL, yaw_optical_pose
 from ap_sim.errors import SimError
 from ap_sim.scene import DEFAULT_BODY_RADIUS, MAX_BODY_RADIUS, Scene
 
@@ -20,13 +21,14 @@ STRUCTURAL_CLASSES = frozenset(
 )
 """Class names that are not objects to localize (scene structure); scoring skips them."""
 
-R_BODY_CAM = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+R_BODY_CAM = R_BODY_OPTICAL
 """Rotation from the camera optical frame (z fwd, x right, y down) to the body frame
-(x forward, y left, z up): the optical axis looks along body x."""
+(x forward, y left, z up): the optical axis looks along body x
+(``ap_msgs_py.camera.R_BODY_OPTICAL``)."""
 
 
 def yaw_camera_pose(position: npt.ArrayLike, yaw: float) -> npt.NDArray[np.float64]:
-    """Pose of a level camera looking along ``yaw``.
+    """Pose of a level camera looking along ``yaw`` (``ap_msgs_py.camera.yaw_optical_pose``).
 
     Args:
         position: (3,) optical centre, metres.
@@ -35,11 +37,7 @@ def yaw_camera_pose(position: npt.ArrayLike, yaw: float) -> npt.NDArray[np.float
     Returns:
         (4, 4) T_world_cam.
     """
-    c, s = np.cos(yaw), np.sin(yaw)
-    T = np.eye(4)
-    T[:3, :3] = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ R_BODY_CAM
-    T[:3, 3] = np.asarray(position, dtype=np.float64)
-    return T
+    return yaw_optical_pose(position, yaw)
 
 
 class ObjectRecord(NamedTuple):
@@ -298,3 +296,20 @@ def score_objects(
         false_positives=tuple(i for i in range(n_det) if i not in used),
         matches=tuple(matches),
     )
+
+
+__all__ = [
+    "R_BODY_CAM",
+    "STRUCTURAL_CLASSES",
+    "Match",
+    "ObjectRecord",
+    "ObjectScore",
+    "TestViewpoints",
+    "default_spawn",
+    "export_objects",
+    "ground_truth_objects",
+    "object_table",
+    "score_objects",
+    "test_viewpoints",
+    "yaw_camera_pose",
+]

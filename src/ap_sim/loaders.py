@@ -665,3 +665,16 @@ def mesh_arrays(scene: Scene) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.i
         (V, 3) vertices and (F, 3) faces.
     """
     return scene.vertices, scene.faces
+
+
+__all__ = [
+    "MAX_SEMANTIC_ID",
+    "PlyElement",
+    "PlyProperty",
+    "load_mesh",
+    "load_replica",
+    "load_scene",
+    "mesh_arrays",
+    "parse_family_spec",
+    "read_ply",
+]

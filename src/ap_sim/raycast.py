@@ -132,3 +132,9 @@ class Raycaster:
             self._pool.shutdown(wait=True)
             self._pool = None
             self.threads = 1
+
+
+__all__ = [
+    "Hits",
+    "Raycaster",
+]

@@ -478,3 +478,22 @@ def make_object(
     return SceneObject(
         int(object_id), int(class_id), class_names[class_id], name, aabb.mean(axis=0), aabb
     )
+
+
+__all__ = [
+    "DEFAULT_BODY_RADIUS",
+    "MAX_BODY_RADIUS",
+    "N_PATTERNS",
+    "PATTERN_FABRIC",
+    "PATTERN_FLAT",
+    "PATTERN_PLASTER",
+    "PATTERN_RUG",
+    "PATTERN_TILES",
+    "PATTERN_WOOD",
+    "FreeSpace",
+    "Room",
+    "Scene",
+    "SceneObject",
+    "apply_pattern",
+    "make_object",
+]
