@@ -14,6 +14,7 @@ from ap_planner.information import (
     gaussian_entropy,
     predictive_information,
     score_candidates,
+    view_totals,
 )
 from ap_planner.planner import PIPlanner, camera_poses
 
@@ -378,3 +379,41 @@ def test_reference_groups_cancel_the_best_of_n_bias():
     assert len(excess) >= 10
     assert np.mean(versus_mean) > 0.15  # the old comparison: best of 10 against a mean
     assert abs(np.mean(excess)) < 0.1 * np.mean(versus_mean) + 0.02
+
+
+def test_excess_aggregation_keeps_one_view_into_unknown_space():
+    # A floor of 1.0 nats on every view (seen space), noise on top; candidate 0 has one view
+    # of 8 into unknown space (+2 nats). The mean drowns it in the others' noise, the
+    # excess over the flown views' median does not.
+    rng = np.random.default_rng(5)
+    n, m = 10, 8
+    info = 1.0 / 7.0 + 0.04 * rng.standard_normal((n, m, 4))
+    info[0, -1] += 2.0 / 7.0  # weighted (1, 1, 3, 2): +2 nats
+    info[1:, :, 0] += 0.05  # the others: a little more colour disagreement on every view
+    ent = ViewEntropies(1.0 + info.reshape(n * m, 4), np.ones((n * m, 4)))
+    flown = ViewEntropies(np.full((16, 4), 1.0 + 1.0 / 7.0), np.ones((16, 4)))
+    mean_cfg = InformationConfig(aggregate="mean")
+    excess_cfg = InformationConfig(aggregate="excess")
+    floor = float(np.median(view_totals(flown, excess_cfg)))
+    assert floor == pytest.approx(1.0)
+    assert score_candidates(ent, n, mean_cfg).best != 0
+    sc = score_candidates(ent, n, excess_cfg, floor)
+    assert sc.best == 0 and sc.total[0] > 0.2
+    assert (sc.total >= 0).all()
+    np.testing.assert_allclose(sc.per_modality, score_candidates(ent, n, mean_cfg).per_modality)
+    with pytest.raises(PlannerError, match="aggregate"):
+        InformationConfig(aggregate="max")
+
+
+def test_planner_with_excess_aggregation_scores_against_the_flown_median():
+    cfg = PlannerConfig(n_candidates=3, n_views=4, reference_views=8, aggregate="excess",
+                        seed=0, distance_cost=0.0)
+    planner = PIPlanner(cfg)
+    start = np.array([0.0, 0.0, 1.5])
+    floor = FloorEnsemble(spread=0.0, floor=0.2)  # 1.4 nats on every view, nothing else
+    for _ in range(3):
+        rec = planner.plan(_room(), start, 0.0, floor)
+        start = rec.chosen_candidate.goal
+    assert planner.floor == pytest.approx(1.4)
+    assert rec.best_pi == pytest.approx(0.0, abs=1e-9)  # nothing above the floor
+    assert rec.reference_pi == pytest.approx(0.0, abs=1e-9)

@@ -275,7 +275,9 @@ class InformationConfig:
     w_occupancy: float = 2.0
     """Weight of the occupancy (ray termination) predictive information."""
     aggregate: str = "mean"
-    """Per-trajectory aggregation over its views: ``mean`` (default) or ``sum``."""
+    """Per-trajectory aggregation over its views: ``mean`` (default), ``sum``, or ``excess``
+    (mean of each view's weighted information in excess of the median of the already-flown
+    reference views, clipped at 0; ``score_candidates``)."""
     threshold: float = 0.15
     """Termination threshold on the best candidate's score, nats."""
     patience: int = 5
@@ -321,9 +323,10 @@ class InformationConfig:
                 f"InformationConfig.threshold_relative must lie in [0, 1), got "
                 f"{self.threshold_relative!r}"
             )
-        if self.aggregate not in ("mean", "sum"):
+        if self.aggregate not in ("mean", "sum", "excess"):
             raise PlannerError(
-                f"InformationConfig.aggregate must be 'mean' or 'sum', got {self.aggregate!r}"
+                f"InformationConfig.aggregate must be 'mean', 'sum' or 'excess', got "
+                f"{self.aggregate!r}"
             )
         if int(self.patience) != self.patience or self.patience < 1:
             raise PlannerError(f"InformationConfig.patience must be >= 1, got {self.patience!r}")
@@ -436,7 +439,8 @@ class PlannerConfig:
     w_occupancy: float = 2.0
     """Weight of the occupancy predictive information."""
     aggregate: str = "mean"
-    """Aggregation of the views of one trajectory: ``mean`` or ``sum``."""
+    """Aggregation of the views of one trajectory: ``mean``, ``sum`` or ``excess`` (over the
+    median flown view, clipped at 0)."""
     threshold: float = 0.15
     """Termination threshold on the best candidate's score, nats (pi)."""
     patience: int = 5

@@ -46,6 +46,7 @@ __all__ = [
     "predictive_information",
     "score_candidates",
     "score_views",
+    "view_totals",
 ]
 
 class ViewEntropies(NamedTuple):
@@ -101,20 +102,30 @@ class CandidateScores(NamedTuple):
     per_modality: npt.NDArray[np.float64]
     """(N, 4) aggregated over each candidate's views (unweighted), nats."""
     total: npt.NDArray[np.float64]
-    """(N,) weighted sum of ``per_modality``, nats."""
+    """(N,) weighted sum of ``per_modality`` (``excess``: see :func:`score_candidates`), nats."""
     best: int
     """Index of the highest ``total``."""
 
 
 def score_candidates(
-    entropies: ViewEntropies, n_candidates: int, config: InformationConfig | None = None
+    entropies: ViewEntropies,
+    n_candidates: int,
+    config: InformationConfig | None = None,
+    floor: float = 0.0,
 ) -> CandidateScores:
     """Score candidates from the entropies of their views, candidate-major order.
+
+    Aggregation over a candidate's views (``config.aggregate``): ``mean`` or ``sum`` of the
+    weighted information; ``excess``: the mean over its views of the weighted information in
+    excess of ``floor`` (clipped at 0), so views no better than the floor (the ensemble's
+    disagreement on seen space) add nothing and one view into unknown space is not averaged
+    away by the others. ``per_modality`` is the plain mean in every case.
 
     Args:
         entropies: (N * M, 4) arrays, views of candidate 0 first.
         n_candidates: N.
         config: weights and aggregation.
+        floor: weighted information per view counted as nothing new (``excess`` only), nats.
 
     Raises:
         PlannerError: the number of views is not a multiple of N.
@@ -126,9 +137,19 @@ def score_candidates(
             f"{len(info)} view entropies do not split into {n_candidates} candidates"
         )
     per_view = info.reshape(n_candidates, -1, len(MODALITIES))
-    agg = per_view.mean(axis=1) if config.aggregate == "mean" else per_view.sum(axis=1)
-    total = agg @ np.asarray(config.weights, dtype=np.float64)
+    weights = np.asarray(config.weights, dtype=np.float64)
+    agg = per_view.sum(axis=1) if config.aggregate == "sum" else per_view.mean(axis=1)
+    if config.aggregate == "excess":
+        total = np.maximum(per_view @ weights - float(floor), 0.0).mean(axis=1)
+    else:
+        total = agg @ weights
     return CandidateScores(per_view, agg, total, int(np.argmax(total)))
+
+
+def view_totals(entropies: ViewEntropies, config: InformationConfig | None = None) -> np.ndarray:
+    """(V,) weighted predictive information of each view, nats."""
+    config = config or InformationConfig()
+    return predictive_information(entropies) @ np.asarray(config.weights, dtype=np.float64)
 
 
 def score_views(entropies: ViewEntropies, config: InformationConfig | None = None) -> float:

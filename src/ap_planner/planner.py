@@ -41,6 +41,7 @@ from .information import (
     Termination,
     ViewEntropies,
     score_candidates,
+    view_totals,
 )
 from .minsnap import Trajectory, solve_min_snap
 from .progress import ProgressGuard
@@ -440,6 +441,9 @@ class PIPlanner:
         """Views of the trajectories chosen so far (each (M, 4, 4)): observed by now."""
         self.chosen_goals: list[npt.NDArray[np.float64]] = []
         """(3,) goals of the trajectories chosen so far, m."""
+        self.floor = 0.0
+        """Median weighted information of the last scored flown views (``aggregate:
+        excess``), nats."""
 
     def reference_views(self) -> npt.NDArray[np.float64]:
         """(G * M, 4, 4) already-flown views: G pseudo-candidates of M = ``n_views`` views.
@@ -465,7 +469,18 @@ class PIPlanner:
         m = self.sampling.n_views
         n = len(reference.marginal)
         groups = n // m if n >= m and n % m == 0 else 1
-        return float(score_candidates(reference, groups, self.information).total.max())
+        return float(
+            score_candidates(reference, groups, self.information, self.floor).total.max()
+        )
+
+    def update_floor(self, reference: ViewEntropies | None) -> float:
+        """The ``excess`` aggregation's floor, nats: median information of the flown views.
+
+        Kept from the last round when this one scored no reference view; 0 before any.
+        """
+        if reference is not None and len(reference.marginal) > 0:
+            self.floor = float(np.median(view_totals(reference, self.information)))
+        return self.floor
 
     def propose(self, grid_map: GridLike, start: npt.ArrayLike, yaw0: float) -> CandidateSet:
         """Sample goals and build a candidate trajectory with views for each.
@@ -571,7 +586,10 @@ class PIPlanner:
                 excess is unknown and the rule is left as it was (neither counted nor reset),
                 as in :meth:`fallback`.
         """
-        scores = score_candidates(entropies, len(proposal.candidates), self.information)
+        self.update_floor(reference)
+        scores = score_candidates(
+            entropies, len(proposal.candidates), self.information, self.floor
+        )
         best = float(scores.total[scores.best])
         totals, chosen = self._discounted(proposal, scores.total)
         ref = math.nan
@@ -626,7 +644,7 @@ class PIPlanner:
                 np.concatenate([p.marginal for p in partial]),
                 np.concatenate([p.conditional for p in partial]),
             )
-            sc = score_candidates(ent, k, self.information)
+            sc = score_candidates(ent, k, self.information, self.floor)
             per_mod[:k] = sc.per_modality
             totals[:k], chosen = self._discounted(proposal, sc.total)
             best = float(sc.total[sc.best])
