@@ -36,12 +36,14 @@ planner:
   w_depth: 1.0
   w_semantic: 3.0
   w_occupancy: 2.0
-  # Termination tests the best candidate's information in excess of 24 already-flown views
-  # (the members' disagreement on observed views is a floor no flight reduces); 0.25 nats
-  # was calibrated on the demo apartment: excess ~0.4 while objects were still being found,
-  # ~0.15 after (docs/design-notes.md).
+  # Termination: the best candidate's information in excess of the best of 10 windows of
+  # already-flown views (the members' disagreement on observed views is a floor no flight
+  # reduces) stays below 0.25 nats for 8 iterations. Chosen from the rule replayed on the
+  # bench_explore runs (3 scenes of 3 families x 2 seeds, docs/benchmarks.md "Session 4"):
+  # patience 5 fired at 85-87 % of the objects on loft:1; 8 never fired before 95 %.
+  # The frontier baseline ends after `patience` iterations without a reachable frontier.
   threshold: 0.25
-  patience: 5
+  patience: 8
   reference_views: 80  # 10 flown groups of n_views, compared best against best
   wait_train_steps: 60
   initial_train_steps: 250
