@@ -111,6 +111,11 @@ class FoxgloveBridge:
         filter_grace_s: after this long, filter patterns that matched nothing are reported.
         ros_tf: also publish the derived ``/tf`` on the ROS graph, for RViz (needs tf2_msgs,
             i.e. a ROS install; the PyPI wheels lack it).
+        render_period_s: while a client watches one of the mapper's rendered images
+            (``/mapper/render/image/*``), ask the mapper every this many seconds to render
+            the newest ``/camera/pose`` (``/mapper/render/image_request``), so those panels
+            show the NeRF's view of what the camera sees; nothing is requested while no one
+            watches them (0: never).
 
     Raises:
         BridgeError: ``ros_tf`` without tf2_msgs.
@@ -126,6 +131,7 @@ class FoxgloveBridge:
         filter_grace_s: float = 10.0,
         diagnostics_period_s: float = 1.0,
         ros_tf: bool = False,
+        render_period_s: float = 2.0,
     ) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
 
@@ -170,6 +176,15 @@ class FoxgloveBridge:
                     "do not have it"
                 ) from err
             self._tf_pub = node.create_publisher(TFMessage, TF_TOPIC, 100)
+        self.render_requests = 0
+        """Render requests sent to the mapper for the rendered-image channels."""
+        self._render_topics = (topics.RENDER_IMAGE_COLOR, topics.RENDER_IMAGE_DEPTH,
+                               topics.RENDER_IMAGE_SEMANTIC, topics.RENDER_IMAGE_UNCERTAINTY)
+        self._camera_pose_topic = topics.CAMERA_POSE
+        self._request_topic = topics.RENDER_IMAGE_REQUEST
+        self._pose_sub: Any = None
+        self._request_pub: Any = None
+        self._last_pose: Any = None
         self._stop = threading.Event()
         self._sender = threading.Thread(target=self._send_loop, name="foxglove-send",
                                         daemon=True)
@@ -180,6 +195,8 @@ class FoxgloveBridge:
             node.create_timer(0.1, self._reconcile),
             node.create_timer(diagnostics_period_s, self._publish_diagnostics),
         ]
+        if render_period_s > 0:
+            self._timers.append(node.create_timer(render_period_s, self._request_render))
 
     # ------------------------------------------------------------------ logging
     def _warn_throttled(self, key: str, text: str, period_s: float = 5.0) -> None:
@@ -352,6 +369,36 @@ class FoxgloveBridge:
         if self._tf_pub is not None:
             self._tf_pub.publish(tf)
 
+    # ------------------------------------------------------------------ rendered images
+    def _request_render(self) -> None:
+        """Ask the mapper to render the newest camera pose while its images are watched."""
+        from geometry_msgs.msg import PoseStamped
+
+        from ap_msgs_py.runtime import qos
+
+        if not any(self.watched(t) for t in self._render_topics):
+            if self._pose_sub is not None:  # no one watches: cost nothing
+                self.node.destroy_subscription(self._pose_sub)
+                self._pose_sub, self._last_pose = None, None
+            return
+        if self._pose_sub is None:
+            self._pose_sub = self.node.create_subscription(
+                PoseStamped, self._camera_pose_topic, self._on_pose, 10)
+            self._request_pub = self._request_pub or self.node.create_publisher(
+                PoseStamped, self._request_topic, qos("reliable"))
+        pose = self._last_pose
+        if pose is None:
+            return
+        req = PoseStamped()
+        req.header.stamp = self.node.get_clock().now().to_msg()  # the request id
+        req.header.frame_id = pose.header.frame_id or "map"
+        req.pose = pose.pose
+        self._request_pub.publish(req)
+        self.render_requests += 1
+
+    def _on_pose(self, msg: Any) -> None:
+        self._last_pose = msg
+
     # ------------------------------------------------------------------ sending
     def _send_loop(self) -> None:
         while not self._stop.is_set():
@@ -377,6 +424,7 @@ class FoxgloveBridge:
             "dropped": self.slots.total_dropped(),
             "bad_input": self.bad_input,
             "send_errors": self.send_errors,
+            "render_requests": self.render_requests,
             "unmatched_filters": " ".join(self.filter.unmatched()),
         }
         for topic, n in sorted(dict(self.slots.dropped).items()):
@@ -403,6 +451,9 @@ class FoxgloveBridge:
         for sub in self._subs.values():
             self.node.destroy_subscription(sub)
         self._subs.clear()
+        if self._pose_sub is not None:
+            self.node.destroy_subscription(self._pose_sub)
+            self._pose_sub = None
         for name in list(self.channels):
             self._close_channel(name)
 
@@ -445,15 +496,19 @@ def _parser() -> argparse.ArgumentParser:
                    help="seconds after which --topics patterns that matched nothing are reported")
     p.add_argument("--backlog", type=int, default=32,
                    help="messages queued per client before the oldest is dropped")
+    p.add_argument("--render-period", type=float, default=2.0,
+                   help="seconds between render requests for the newest camera pose while a "
+                   "client watches /mapper/render/image/* (0: never)")
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns 0 after a clean stop, 2 on a bad argument or a port in use."""
     args = _parser().parse_args(argv)
-    if not 0 <= args.port <= 65535 or args.backlog < 1 or args.poll_period <= 0:
+    if (not 0 <= args.port <= 65535 or args.backlog < 1 or args.poll_period <= 0
+            or not args.render_period >= 0):
         print("foxglove_bridge: error: --port must be 0..65535, --backlog >= 1, "
-              "--poll-period > 0", file=sys.stderr)
+              "--poll-period > 0, --render-period >= 0", file=sys.stderr)
         return 2
     try:
         topic_filter = TopicFilter(args.topics)
@@ -509,7 +564,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     bridge = None
     try:
         bridge = FoxgloveBridge(node, fox_ctx, topic_filter, poll_period_s=args.poll_period,
-                                filter_grace_s=args.filter_grace, ros_tf=args.ros_tf)
+                                filter_grace_s=args.filter_grace, ros_tf=args.ros_tf,
+                                render_period_s=args.render_period)
         holder.append(bridge)
         for change in pending:
             bridge.on_client(*change)

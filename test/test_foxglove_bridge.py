@@ -26,6 +26,7 @@ REPO = Path(__file__).resolve().parents[1]
 TS = get_typestore(Stores.ROS2_JAZZY)
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 COLOR = "/camera/color/image_raw"
+RENDERED = "/mapper/render/image/color"
 REQUIRED = {COLOR, "/camera/depth/image_raw", "/camera/camera_info", "/mapper/occupancy",
             "/planner/path", "/tf"}
 
@@ -114,10 +115,12 @@ async def _client_session(port: int, deadline: float) -> dict:
         assert ws.subprotocol in SUBPROTOCOLS
         info = json.loads(await asyncio.wait_for(ws.recv(), timeout=10))
         assert info["op"] == "serverInfo" and "cdr" in info.get("supportedEncodings", [])
-        channels = await _advertised(ws, REQUIRED, deadline)
+        channels = await _advertised(ws, REQUIRED | {RENDERED}, deadline)
         for c in channels.values():
             assert (c["encoding"], c["schemaEncoding"]) == ("cdr", "ros2msg")
-        subs = {1: COLOR, 2: "/tf", 3: "/mapper/occupancy"}
+        # Watching the mapper's rendered image makes the bridge request renders of the
+        # newest camera pose (none are requested otherwise).
+        subs = {1: COLOR, 2: "/tf", 3: "/mapper/occupancy", 4: RENDERED}
         await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
             {"id": i, "channelId": channels[t]["id"]} for i, t in subs.items()]}))
         first = await _receive(ws, subs, set(subs.values()), deadline)
@@ -165,6 +168,9 @@ def test_live_view_serves_channels_and_decodable_images(bridged_run) -> None:
         assert img.header.frame_id == "camera_optical_frame" and len(img.data) == 32 * 24 * 3
     tf = TS.deserialize_cdr(r["first"]["/tf"], "tf2_msgs/msg/TFMessage")
     assert ("map", "base_link") in {(t.header.frame_id, t.child_frame_id) for t in tf.transforms}
+    rendered = TS.deserialize_cdr(r["first"][RENDERED], "sensor_msgs/msg/Image")
+    assert rendered.encoding == "rgb8" and rendered.width > 0
+    assert len(rendered.data) == rendered.width * rendered.height * 3
     grid = TS.deserialize_cdr(r["first"]["/mapper/occupancy"], "nav_msgs/msg/OccupancyGrid")
     assert grid.info.width > 0 and grid.header.frame_id == "map"
 
