@@ -231,9 +231,11 @@ def _explore(args: argparse.Namespace) -> int:
     run_dir = args.out or Path("runs") / time.strftime("%Y%m%d-%H%M%S")
     run_dir = Path(run_dir)
     segment = 0 if args.resume is None else _next_segment(run_dir)
-    if segment == 0 and run_dir.exists() and any(run_dir.iterdir()):
-        raise LaunchError(f"run directory {run_dir} exists and is not empty; choose another --out")
-    run_dir.mkdir(parents=True, exist_ok=True)
+    if segment == 0 and run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
+        raise LaunchError(
+            f"run directory {run_dir} exists and is not an empty directory; choose another --out"
+        )
+    _writable_run_dir(run_dir)
     try:
         scene = load_scene(args.scene)
     except SimError as err:
@@ -312,6 +314,21 @@ def _explore(args: argparse.Namespace) -> int:
     if outcome.failed:
         return 1
     return 130 if interrupted.is_set() else 0
+
+
+def _writable_run_dir(run_dir: Path) -> None:
+    """Create ``run_dir`` and prove it takes a file, before any node starts."""
+    import tempfile
+
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=run_dir):
+            pass
+    except OSError as err:
+        raise LaunchError(
+            f"run directory {run_dir} cannot be written ({err.strerror or err}); "
+            "choose another --out"
+        ) from err
 
 
 def _remaps(pairs: Sequence[Sequence[str]]) -> dict[str, list[str]]:

@@ -231,3 +231,14 @@ def _replay_into_fresh_mapper(bag: Path, run: Path) -> None:
                 close()
             node.destroy_node()
         context.try_shutdown()
+
+
+def test_unwritable_run_directory_is_refused_before_anything_starts(tmp_path, capsys) -> None:
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a directory")
+    for out in (blocker / "run", blocker):  # under a file; an existing non-empty path
+        code = explore.main(["--profile", "tiny", "--out", str(out), "--quiet"])
+        err = capsys.readouterr().err
+        assert code == 2 and str(out) in err
+        assert "cannot be written" in err or "not an empty directory" in err
+    assert blocker.read_text() == "not a directory"  # nothing written into it
