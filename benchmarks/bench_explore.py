@@ -11,8 +11,9 @@ Ctrl-C stops the running exploration cleanly) and prints:
 2. per planner (mean ± std over scenes and seeds): the area under the found-fraction vs
    distance curve over the first half of the budget (``AUC½``: the mean fraction of the
    scene's objects found over [0, budget / 2]), found fractions at 25 / 50 / 100 %, PSNR and
-   depth MSE of the final NeRF at matched distance, the runs that ended by the rule, stuck
-   runs and collisions; PI's AUC½ as a multiple of each baseline's;
+   depth MSE of the final NeRF with the mean distance flown (a planner that stops early by
+   its rule has seen less: not a matched-distance comparison), the runs that ended by the
+   rule, stuck runs and collisions; PI's AUC½ as a multiple of each baseline's;
 3. per scene: the oracle's distance to 80 % of the objects and each run's 80 %-distance as a
    multiple of it (inf: never reached 80 %);
 4. PI's information early vs late in each run (best candidate, and its excess over the best
@@ -164,9 +165,9 @@ def planner_summary(runs: Sequence[RunResult], budgets: dict[str, float]) -> tup
     planners = [p for p in ("pi", "frontier", "frequency") if any(r.planner == p for r in runs)]
     planners += sorted({r.planner for r in runs} - set(planners))
     lines = [
-        "| planner | runs | AUC½ | found @25% | found @50% | found @100% | PSNR @ matched (dB) "
-        "| depth MSE @ matched (m²) | ended by rule | stuck | collisions |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| planner | runs | AUC½ | found @25% | found @50% | found @100% | final PSNR (dB) "
+        "| final depth MSE (m²) | distance flown (m) | ended by rule | stuck | collisions |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     summary: dict[str, dict[str, Any]] = {}
     for p in planners:
@@ -181,7 +182,8 @@ def planner_summary(runs: Sequence[RunResult], budgets: dict[str, float]) -> tup
         coll = sum(r.collisions for r in mine)
         lines.append(
             f"| {p} | {len(mine)} | {_ms(auc, 3)} | " + " | ".join(_ms(frac[f]) for f in FRACTIONS)
-            + f" | {_ms(psnr)} | {_ms(dmse, 4)} | {rule}/{len(mine)} | {stuck} | {coll} |"
+            + f" | {_ms(psnr)} | {_ms(dmse, 4)} | {_ms([r.distance_m for r in mine], 1)} | "
+            f"{rule}/{len(mine)} | {stuck} | {coll} |"
         )
         summary[p] = {
             "runs": len(mine), "auc_half": float(np.nanmean(auc)) if mine else math.nan,

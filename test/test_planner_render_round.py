@@ -274,3 +274,23 @@ def test_spin_only_proposal_and_early_result_are_errors():
     with pytest.raises(PlannerError, match="spin_record"):
         rnd.start(spin, 0)
     assert rnd.on_timeout(10 * S) == [] and not rnd.active
+
+
+def test_partial_reference_reply_is_not_scored_and_leaves_termination_count():
+    # 12 candidate views + 8 reference views in requests of 14: the second request (6 of
+    # the 8 reference views) never comes back. A partial reference is not scored.
+    planner, rnd = _make(views_per_request=14, render_retries=0, threshold=1e6,
+                         reference_views=8)
+    for _ in range(2):
+        _answer(rnd, rnd.start(_propose(planner), 0))
+    assert planner.termination.low_count == 2
+    proposal = _propose(planner)
+    assert len(proposal.reference) == 8
+    (first,) = rnd.start(proposal, 0)
+    (second,) = rnd.on_reply(first.request_id, _entropies(first.views), 0)
+    assert len(first.views) == 14 and len(second.views) == 6
+    assert rnd.on_timeout(1 * S) == [] and rnd.done
+    res = rnd.result
+    assert res.ending == "reference_missing"
+    assert math.isnan(res.record.reference_pi) and not res.record.fallback
+    assert planner.termination.low_count == 2  # neither counted nor reset

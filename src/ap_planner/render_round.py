@@ -313,7 +313,9 @@ class RenderRound:
         t_choose = self._clock()
         got = self.received()
         reference = None
-        if len(got.marginal) > n_cand:
+        # Only a complete reference is scored: its windows of n_views must be whole, and a
+        # partial one would count the termination rule on views other than those drawn.
+        if len(got.marginal) == len(self.views) > n_cand:
             reference = ViewEntropies(got.marginal[n_cand:], got.conditional[n_cand:])
         error = ""
         try:
