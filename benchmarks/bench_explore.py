@@ -85,6 +85,45 @@ def auc_first_half(run: RunResult, budget_m: float) -> float:
     return float(np.mean([run.found_at(x) for x in d]) / run.objects_total)
 
 
+def oracle_auc_half(oracle: dict[str, Any], budget_m: float) -> float:
+    """The oracle tour's :func:`auc_first_half` (objects count once its panorama is taken).
+
+    Not an upper bound (the tour is greedy and counts nothing seen between panoramas), but the
+    scale of what is reachable: a planner's AUC½ cannot exceed 1 and starts from what the
+    spawn sees.
+    """
+    curve = oracle.get("curve")
+    if not curve or not oracle.get("objects_total"):
+        return math.nan
+    dist, seen = np.asarray(curve["distance_m"]), np.asarray(curve["seen"])
+    d = np.linspace(0.0, 0.5 * budget_m, AUC_POINTS)
+    idx = np.searchsorted(dist, d, side="right") - 1
+    return float(np.mean(seen[np.clip(idx, 0, None)]) / oracle["objects_total"])
+
+
+SNAPSHOT_FRACTION = 0.5
+"""The matched distance for reconstruction metrics, as a fraction of the scene's budget."""
+
+
+def matched_metrics(run: RunResult, budget_m: float) -> dict[str, float]:
+    """PSNR and depth MSE of the map at ``SNAPSHOT_FRACTION`` of the budget (nan: none).
+
+    From ``metrics.json``'s ``at_distance`` (``--snapshot-at``): a run that stopped sooner
+    is scored by its final map, which is the map it had at that distance.
+    """
+    target = round(SNAPSHOT_FRACTION * budget_m, 1)
+    try:
+        entries = json.loads((run.run_dir / "metrics.json").read_text()).get("at_distance", [])
+    except (OSError, ValueError):
+        entries = []
+    for e in entries:
+        if abs(float(e.get("target_m", -1)) - target) < 0.05:
+            return {"psnr_db": float(e.get("psnr_db", math.nan)),
+                    "depth_mse_m2": float(e.get("depth_mse_m2", math.nan)),
+                    "reached": bool(e.get("reached", False))}
+    return {"psnr_db": math.nan, "depth_mse_m2": math.nan, "reached": False}
+
+
 def distance_to_fraction(run: RunResult, fraction: float) -> float:
     """Distance flown when ``fraction`` of the objects were first found (inf: never)."""
     need = math.ceil(fraction * run.objects_total - 1e-9)
@@ -158,16 +197,23 @@ def run_table(runs: Sequence[RunResult], budgets: dict[str, float],
     return "\n".join(lines)
 
 
-def planner_summary(runs: Sequence[RunResult], budgets: dict[str, float]) -> tuple[str, dict]:
-    """Per planner over scenes and seeds: the figures of the issue's goals, and the ratios."""
+def planner_summary(
+    runs: Sequence[RunResult], budgets: dict[str, float],
+    oracle: dict[str, dict[str, Any]] | None = None,
+) -> tuple[str, dict]:
+    """Per planner over scenes and seeds: the figures of the issue's goals, and the ratios.
+
+    With ``oracle``, a last row gives the oracle tour's AUC½ over the same scenes and seeds.
+    """
     comparison = compare_runs(runs)
     rows = {(r.scene, r.planner, r.seed): r for r in comparison.rows}
     planners = [p for p in ("pi", "frontier", "frequency") if any(r.planner == p for r in runs)]
     planners += sorted({r.planner for r in runs} - set(planners))
     lines = [
         "| planner | runs | AUC½ | found @25% | found @50% | found @100% | final PSNR (dB) "
-        "| final depth MSE (m²) | distance flown (m) | ended by rule | stuck | collisions |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| final depth MSE (m²) | PSNR @½ budget (dB) | depth MSE @½ (m²) "
+        "| distance flown (m) | ended by rule | stuck | collisions |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     summary: dict[str, dict[str, Any]] = {}
     for p in planners:
@@ -177,12 +223,16 @@ def planner_summary(runs: Sequence[RunResult], budgets: dict[str, float]) -> tup
                 for f in FRACTIONS}
         psnr = [rows[r.scene, r.planner, r.seed].psnr_db for r in mine]
         dmse = [rows[r.scene, r.planner, r.seed].depth_mse_m2 for r in mine]
+        matched = [matched_metrics(r, budgets[r.scene]) for r in mine]
+        m_psnr = [m["psnr_db"] for m in matched]
+        m_dmse = [m["depth_mse_m2"] for m in matched]
         rule = sum(r.stop_reason == "rule" for r in mine)
         stuck = sum(r.stop_reason == "stuck" for r in mine)
         coll = sum(r.collisions for r in mine)
         lines.append(
             f"| {p} | {len(mine)} | {_ms(auc, 3)} | " + " | ".join(_ms(frac[f]) for f in FRACTIONS)
-            + f" | {_ms(psnr)} | {_ms(dmse, 4)} | {_ms([r.distance_m for r in mine], 1)} | "
+            + f" | {_ms(psnr)} | {_ms(dmse, 4)} | {_ms(m_psnr)} | {_ms(m_dmse, 4)} | "
+            f"{_ms([r.distance_m for r in mine], 1)} | "
             f"{rule}/{len(mine)} | {stuck} | {coll} |"
         )
         summary[p] = {
@@ -190,8 +240,14 @@ def planner_summary(runs: Sequence[RunResult], budgets: dict[str, float]) -> tup
             "auc_half_std": float(np.nanstd(auc)) if mine else math.nan,
             "psnr_db": float(np.nanmean(psnr)) if mine else math.nan,
             "depth_mse_m2": float(np.nanmean(dmse)) if mine else math.nan,
+            "psnr_half_db": _nanmean(m_psnr), "depth_mse_half_m2": _nanmean(m_dmse),
             "ended_by_rule": rule, "stuck": stuck, "collisions": coll,
         }
+    if oracle:
+        cells = sorted({(r.scene, r.seed) for r in runs})
+        auc = [oracle_auc_half(oracle.get(sc, {}), budgets[sc]) for sc, _ in cells]
+        lines.append(f"| oracle tour | {len(cells)} | {_ms(auc, 3)} |" + " |" * 11)
+        summary["oracle"] = {"auc_half": _nanmean(auc)}
     text = "\n".join(lines)
     if "pi" in summary:
         for base in ("frontier", "frequency"):
@@ -199,7 +255,15 @@ def planner_summary(runs: Sequence[RunResult], budgets: dict[str, float]) -> tup
                 ratio = summary["pi"]["auc_half"] / summary[base]["auc_half"]
                 summary["pi"][f"auc_half_vs_{base}"] = ratio
                 text += f"\n\nPI AUC½ / {base} AUC½ = {ratio:.3f}"
+                if "oracle" in summary and math.isfinite(summary["oracle"]["auc_half"]):
+                    text += (f" (oracle tour / {base}: "
+                             f"{summary['oracle']['auc_half'] / summary[base]['auc_half']:.3f})")
     return text, summary
+
+
+def _nanmean(values: Sequence[float]) -> float:
+    finite = [v for v in values if math.isfinite(v)]
+    return float(np.mean(finite)) if finite else math.nan
 
 
 def information_trend(run: RunResult) -> dict[str, float]:
@@ -311,7 +375,7 @@ def scene_oracles(
     if path.exists():
         cache = json.loads(path.read_text())
     for spec in scenes:
-        if spec in cache:
+        if spec in cache and "curve" in cache[spec]:
             continue
         t0 = time.monotonic()
         tour = oracle_tour(load_scene(spec),
@@ -321,6 +385,8 @@ def scene_oracles(
             "distance_80_m": tour.distance_to(0.8),
             "distance_visible_m": float(tour.distance_m[-1]),
             "panoramas": len(tour.positions), "seconds": time.monotonic() - t0,
+            "curve": {"distance_m": [float(d) for d in tour.distance_m],
+                      "seen": [int(n) for n in tour.seen]},
         }
     path.write_text(json.dumps(cache, indent=1) + "\n")
     return cache
@@ -423,7 +489,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     [s for s in specs if s.scene == scene], out, profile=args.profile,
                     distance_budget=budgets[scene], single_process=args.single_process,
                     interrupted=interrupted,
-                    extra=["--max-wall", str(args.max_wall)] if args.max_wall else [],
+                    extra=[*(["--max-wall", str(args.max_wall)] if args.max_wall else []),
+                           "--snapshot-at", str(round(SNAPSHOT_FRACTION * budgets[scene], 1))],
                 )
                 failed += sum(s.returncode != 0 for s in statuses)
         finally:
@@ -437,14 +504,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     comparison = compare_runs(runs)
     write_comparison(comparison, out)
     plot_curves(runs, budgets, out / "bench_explore.png")
-    summary_text, summary = planner_summary(runs, budgets)
+    summary_text, summary = planner_summary(runs, budgets, oracle)
     print(f"\nprofile {args.profile}, {len(runs)} runs, {time.monotonic() - t0:.0f} s\n")
     print("Oracle per scene (ground-truth panorama tour)\n")
     for s in args.scenes if oracle else ():
         o = oracle[s]
         print(f"- {s}: {o['objects_visible']}/{o['objects_total']} objects visible from the "
               f"lattice, 80 % seen after {o['distance_80_m']:.1f} m, all visible after "
-              f"{o['distance_visible_m']:.1f} m; budget {budgets[s]:.1f} m")
+              f"{o['distance_visible_m']:.1f} m; budget {budgets[s]:.1f} m; AUC½ "
+              f"{oracle_auc_half(o, budgets[s]):.3f}")
     print("\nRuns\n\n" + run_table(runs, budgets, oracle) + "\n")
     print("Per planner (mean ± std over scenes and seeds)\n\n" + summary_text + "\n")
     print("PI information, first vs last third of the iterations (nats; excess = best "
@@ -464,6 +532,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             {"scene": r.scene, "planner": r.planner, "seed": r.seed,
              "found_at_budget": found_at_budget(r, budgets[r.scene]),
              "auc_half": auc_first_half(r, budgets[r.scene]),
+             "at_half_budget": matched_metrics(r, budgets[r.scene]),
              "distance_80_m": distance_to_fraction(r, 0.8),
              "objects_total": r.objects_total, "distance_m": r.distance_m,
              "iterations": len(r.iterations), "wall_time_s": r.wall_time_s,

@@ -14,6 +14,7 @@ is also a function of its own: :func:`iteration_rows`, :func:`score_detections`,
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import sys
@@ -566,6 +567,53 @@ def build_record(session: SessionLike) -> tuple[RunRecord, tuple[str, ...]]:
     return record, tuple(notes)
 
 
+def evaluate_snapshots(
+    session: SessionLike, final: Mapping[str, Any] | None
+) -> tuple[list[dict[str, Any]], tuple[str, ...]]:
+    """Reconstruction metrics at each ``run.snapshot_distances_m`` target.
+
+    A target the run reached is scored from the checkpoint saved then; one it never reached
+    (the planner stopped sooner) gets the final map's metrics, since that is the map it had
+    at that distance (``reached: false``; the final map also had the final training pass).
+
+    Returns:
+        One entry per target (``target_m``, ``reached``, ``distance_m`` when it was saved,
+        ``train_steps`` and the metrics of :class:`ReconstructionMetrics`), and notes.
+    """
+    from ap_mapper.errors import MapperError
+    from ap_sim.errors import SimError
+
+    settings = session.settings
+    targets = sorted(float(d) for d in getattr(settings, "snapshot_distances_m", ()) or ())
+    saved = {float(t): (float(d), Path(p))
+             for t, d, p in getattr(session.outcome, "snapshots", ()) or ()}
+    out: list[dict[str, Any]] = []
+    notes: list[str] = []
+    for target in targets:
+        entry: dict[str, Any] = {"target_m": target}
+        if target in saved:
+            flown, path = saved[target]
+            try:
+                ev = evaluate_checkpoint(
+                    path, session.scene, width=settings.eval_width, height=settings.eval_height,
+                    hfov=hfov_deg(session.params.get("ap_sim")),
+                    flight_height_m=flight_height(session.params),
+                    views_per_room=settings.eval_views_per_room, n_figures=0,
+                )
+            except (MapperError, SimError, EvaluationError) as err:
+                notes.append(f"no metrics at {target:g} m: {err}")
+                continue
+            entry.update(reached=True, distance_m=flown, train_steps=ev.train_steps,
+                         **dataclasses.asdict(ev.metrics))
+        elif final:
+            entry.update(reached=False, **dict(final))
+        else:
+            notes.append(f"no metrics at {target:g} m: not reached and no final map")
+            continue
+        out.append(entry)
+    return out, tuple(notes)
+
+
 def evaluate_session(session: SessionLike) -> dict[str, Any]:
     """Score a finished session against ground truth and write the run directory's report.
 
@@ -579,6 +627,10 @@ def evaluate_session(session: SessionLike) -> dict[str, Any]:
     record, notes = build_record(session)
     files = write_report(record, session.run_dir)
     metrics = json.loads(files.metrics.read_text())
+    at, snap_notes = evaluate_snapshots(session, metrics.get("reconstruction"))
+    notes = (*notes, *snap_notes)
+    if at:
+        metrics["at_distance"] = at
     metrics["notes"] = list(notes)
     files.metrics.write_text(json.dumps(metrics, indent=2) + "\n")
     if getattr(session, "progress", False):

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import random
 import signal
 import sys
@@ -66,6 +67,10 @@ class RunSettings:
     """A detection matches a ground-truth object of its class within this distance."""
     record: bool = True
     """Record every topic into an MCAP rosbag2 in the run directory."""
+    snapshot_distances_m: tuple[float, ...] = ()
+    """Also save the mapper's checkpoint when the flown distance first reaches each of these,
+    metres, and evaluate it like the final one (``metrics.json`` ``at_distance``): how good
+    the map was at a matched distance, for comparing planners that fly different lengths."""
 
     def __post_init__(self) -> None:
         if self.final_train_steps < 0 or self.max_iterations < 1:
@@ -74,6 +79,16 @@ class RunSettings:
             raise LaunchError("run.max_wall_s must be > 0 and distance_budget_m >= 0")
         if self.eval_width < 8 or self.eval_height < 8:
             raise LaunchError("run.eval_width/eval_height must be >= 8 pixels")
+        try:
+            snaps = tuple(sorted(float(d) for d in self.snapshot_distances_m))
+        except (TypeError, ValueError) as err:
+            raise LaunchError(
+                f"run.snapshot_distances_m must be a list of metres, got "
+                f"{self.snapshot_distances_m!r}"
+            ) from err
+        if any(not math.isfinite(d) or d <= 0 for d in snaps):
+            raise LaunchError(f"run.snapshot_distances_m must be > 0 metres, got {list(snaps)}")
+        object.__setattr__(self, "snapshot_distances_m", snaps)
 
 
 def load_profile(name: str) -> dict[str, dict[str, Any]]:
@@ -151,6 +166,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--distance-budget", type=float, default=None, help="metres; overrides run")
     p.add_argument("--max-wall", type=float, default=None, help="seconds; overrides run")
     p.add_argument("--max-iterations", type=int, default=None, help="overrides run")
+    p.add_argument("--snapshot-at", type=float, nargs="+", default=None, metavar="M",
+                   help="also save and evaluate the map when the flown distance reaches "
+                   "each of these metres (metrics.json at_distance; overrides run)")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID for this run")
     p.add_argument("--no-record", action="store_true", help="do not write the rosbag")
     p.add_argument("--no-eval", action="store_true", help="skip the final evaluation")
@@ -197,6 +215,8 @@ def _run_settings(profile: dict[str, dict[str, Any]], args: argparse.Namespace) 
         run["max_wall_s"] = args.max_wall
     if args.max_iterations is not None:
         run["max_iterations"] = args.max_iterations
+    if getattr(args, "snapshot_at", None) is not None:
+        run["snapshot_distances_m"] = args.snapshot_at
     if args.no_record:
         run["record"] = False
     known = set(RunSettings.__dataclass_fields__)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import threading
 import time
 from dataclasses import dataclass, field
@@ -45,6 +46,9 @@ class Outcome:
     """Seconds from start to the checkpoint."""
     checkpoint: Path | None = None
     """The mapper's final checkpoint, if it was saved."""
+    snapshots: list[tuple[float, float, Path]] = field(default_factory=list)
+    """``(target_m, distance_m, path)`` per checkpoint saved when the flown distance first
+    reached a ``run.snapshot_distances_m`` target (``distance_m``: flown when it was asked)."""
 
 
 @dataclass
@@ -262,6 +266,8 @@ class ExplorationSession:
     ) -> None:
         s = self.settings
         started = False
+        targets = sorted(float(d) for d in getattr(s, "snapshot_distances_m", ()) or ())
+        pending: tuple[float, float, Any] | None = None
         while True:
             if interrupted.is_set():
                 self._stop("interrupted", "interrupted by the user")
@@ -289,6 +295,7 @@ class ExplorationSession:
                 self._stop(why, _PLANNER_STOPS.get(why, f"planner stopped: {why}"))
                 return
             distance = monitor.figure("ap_sim", "distance_flown", 0.0)
+            pending = self._snapshot(monitor, targets, pending, distance)
             if s.distance_budget_m > 0 and distance >= s.distance_budget_m:
                 self._stop(
                     "distance_budget", f"distance budget of {s.distance_budget_m:.1f} m reached"
@@ -300,6 +307,39 @@ class ExplorationSession:
             if elapsed > s.max_wall_s:
                 self._stop("wall_budget", f"wall-time budget of {s.max_wall_s:.0f} s reached")
                 return
+
+    def _snapshot(
+        self, monitor: RunMonitor, targets: list[float],
+        pending: tuple[float, float, Any] | None, distance: float,
+    ) -> tuple[float, float, Any] | None:
+        """Save the mapper's checkpoint once per distance target reached (never blocks).
+
+        The save request is asynchronous; when its reply says it succeeded the checkpoint is
+        copied to ``checkpoint_at_<target>m.pt`` (the mapper keeps overwriting its own). A
+        failed save is reported and the target dropped: the final checkpoint still comes.
+        """
+        if pending is not None:
+            target, flown, future = pending
+            if not future.done():
+                return pending
+            source = Path(self.params["ap_mapper"]["checkpoint_path"])
+            result = future.result()
+            if result is not None and result.success and source.exists():
+                dest = self.run_dir / f"checkpoint_at_{target:g}m.pt"
+                shutil.copyfile(source, dest)
+                self.outcome.snapshots.append((target, flown, dest))
+                if self.progress:
+                    print(f"snapshot: checkpoint at {flown:.1f} m (target {target:g} m) "
+                          f"saved to {dest.name}", flush=True)
+            else:
+                message = result.message if result is not None else "no reply"
+                print(f"warning: snapshot at {target:g} m not saved: {message}", flush=True)
+            pending = None
+        if targets and distance >= targets[0]:
+            future = monitor.request_checkpoint()
+            if future is not None:  # else the service is not up yet: ask again next time
+                return (targets.pop(0), float(distance), future)
+        return pending
 
     def _finish(
         self,

@@ -43,6 +43,14 @@ def test_unknown_profile_and_sections_are_clear_errors(tmp_path) -> None:
         explore.load_profile(str(bad))
 
 
+def test_snapshot_distances_are_validated_and_sorted() -> None:
+    assert explore.RunSettings(snapshot_distances_m=[20, 5.5]).snapshot_distances_m == (5.5, 20.0)
+    with pytest.raises(explore.LaunchError, match="must be > 0 metres"):
+        explore.RunSettings(snapshot_distances_m=[3.0, -1.0])
+    with pytest.raises(explore.LaunchError, match="list of metres"):
+        explore.RunSettings(snapshot_distances_m=["far"])
+
+
 def test_node_parameters_fix_scene_bounds_seed_and_planner(tmp_path) -> None:
     profile = explore.load_profile("tiny")
     params = explore.node_parameters(
@@ -159,7 +167,7 @@ def test_tiny_exploration_end_to_end_and_bag_replays_into_a_fresh_mapper(tmp_pat
     domain = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
     code = explore.main(
         ["--profile", "tiny", "--single-process", "--out", str(run), "--quiet",
-         "--domain-id", str(domain)]
+         "--domain-id", str(domain), "--snapshot-at", "1000", "0.3"]
     )
     assert code == 0
     for name in ("params.yaml", "metrics.json", "iterations.csv", "checkpoint.pt"):
@@ -172,6 +180,14 @@ def test_tiny_exploration_end_to_end_and_bag_replays_into_a_fresh_mapper(tmp_pat
     assert metrics["stop_reason"] == "max_iterations" and metrics["terminated"] is False
     assert metrics["collisions"] == 0
     assert metrics["reconstruction"]["psnr_db"] > 5.0
+    # Matched-distance snapshots: 0.3 m was flown (its own checkpoint, scored), 1000 m never
+    # (the final map stands for it).
+    near, far = metrics["at_distance"]
+    assert near["target_m"] == 0.3 and near["reached"] is True and near["distance_m"] >= 0.3
+    assert (run / "checkpoint_at_0.3m.pt").is_file()
+    assert near["train_steps"] > 0 and near["psnr_db"] > 0.0
+    assert far["target_m"] == 1000.0 and far["reached"] is False
+    assert far["psnr_db"] == metrics["reconstruction"]["psnr_db"]
     rows = (run / "iterations.csv").read_text().strip().splitlines()
     assert len(rows) >= 2  # header + at least one iteration
     bag = run / "bag"
