@@ -7,7 +7,7 @@ frame, in one process:
   nearest the centre of the largest room with ``collision_radius + 0.25`` m clearance, yaw 0),
   the 160x120, 90 degree camera, the flight of ``plan_flight`` at the profile's camera rate
   with its collision sweep, the initial ``spin_states`` turn;
-* the planner's ``ObservedGrid`` with the geometry of the mapper's occupancy slice
+* the planner's ``ObservedSlice`` with the geometry of the mapper's occupancy slice
   (``VoxelIndexer(scene.bounds, voxel_size)``: origin = the float32 lower corner, shape
   ``ceil(extent / voxel)``; 2-D slice rows = y), every flown frame's depth integrated before
   the next plan (the node integrates frames as they arrive and plans after the terminal
@@ -53,7 +53,7 @@ from trimesh.triangles import closest_point
 import ap_planner.baselines as baselines_mod
 import ap_planner.planner as planner_mod
 from ap_msgs_py.occupancy import GridMap
-from ap_planner.baselines import BaselinePlanner, ObservedGrid
+from ap_planner.baselines import BaselinePlanner, ObservedSlice
 from ap_planner.config import PlannerConfig
 from ap_planner.grid import PlanningGrid
 from ap_sim.camera import RaycastCamera, intrinsics_from_hfov
@@ -254,7 +254,7 @@ def diagnose(
     planner: str,
     iteration: int,
     grid: PlanningGrid,
-    observed: ObservedGrid,
+    observed: ObservedSlice,
     rec,
     states,
     fp: FlightPlan,
@@ -432,7 +432,7 @@ class CoreExplorer:
             self.scene, float(mapper.get("voxel_size", 0.2)),
             float(mapper.get("flight_height", self.cfg.flight_height)),
         )
-        self.observed = ObservedGrid.like(geometry, self.cfg.flight_height, self.cfg.baseline())
+        self.observed = ObservedSlice.like(geometry, self.cfg.flight_height, self.cfg.baseline())
         self.planner = BaselinePlanner(planner, self.observed, self.cfg)
         self.verbose = verbose
         self.result = RunResult(self.scene_name, planner, "")

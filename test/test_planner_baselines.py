@@ -6,7 +6,7 @@ import pytest
 from ap_msgs_py.occupancy import GridMap
 from ap_planner.baselines import (
     BaselinePlanner,
-    ObservedGrid,
+    ObservedSlice,
     frequency_distribution,
     frontier_clusters,
     frontier_mask,
@@ -65,7 +65,7 @@ def _wall_depth(distance):
 
 
 def test_ray_casting_marks_free_then_occupied():
-    og = ObservedGrid((20, 40), 0.1, [0.0, -1.0], 1.5, BaselineConfig(band=0.1, max_range=4.0))
+    og = ObservedSlice((20, 40), 0.1, [0.0, -1.0], 1.5, BaselineConfig(band=0.1, max_range=4.0))
     T = camera_poses(np.array([[0.05, 0.0, 1.5]]), np.array([0.0]))[0]
     n = og.integrate(_wall_depth(2.0), K, T)
     assert n > 0
@@ -77,7 +77,7 @@ def test_ray_casting_marks_free_then_occupied():
     assert occ[0, 30] == U  # outside the 90 deg field of view near the camera's side
     assert og.seen[row, 5] == 1 and og.seen[row, 30] == 0
     # Nothing hit (+inf) clears up to the range limit and marks nothing occupied.
-    og2 = ObservedGrid((20, 60), 0.1, [0.0, -1.0], 1.5, BaselineConfig(band=0.1, max_range=3.0))
+    og2 = ObservedSlice((20, 60), 0.1, [0.0, -1.0], 1.5, BaselineConfig(band=0.1, max_range=3.0))
     og2.integrate(np.full((24, 32), np.inf, np.float32), K, T)
     occ2 = og2.occupancy()
     assert (occ2 != O).all() and (occ2[row, 1:29] == F).all() and (occ2[row, 31:] == U).all()
@@ -85,7 +85,7 @@ def test_ray_casting_marks_free_then_occupied():
 
 def _box_observed(n=30, res=0.2):
     """An observed grid: left half of a room seen, right half unknown."""
-    og = ObservedGrid((n, n), res, [-3.0, -3.0], 1.5)
+    og = ObservedSlice((n, n), res, [-3.0, -3.0], 1.5)
     og.passes[1:-1, 1 : n // 2] = 1
     og.hits[0, :] = og.hits[-1, :] = og.hits[:, 0] = 1
     og.seen[:] = og.passes + og.hits
@@ -110,7 +110,7 @@ def test_frontier_planner_goes_to_closest_unvisited_frontier():
 
 
 def test_frontier_planner_spins_and_terminates_without_frontiers():
-    og = ObservedGrid((10, 10), 0.2, [0.0, 0.0], 1.5)
+    og = ObservedSlice((10, 10), 0.2, [0.0, 0.0], 1.5)
     og.passes[1:-1, 1:-1] = 1
     og.hits[0, :] = og.hits[-1, :] = og.hits[:, 0] = og.hits[:, -1] = 1
     cfg = PlannerConfig(planner="frontier", n_views=4, patience=2)
@@ -121,7 +121,7 @@ def test_frontier_planner_spins_and_terminates_without_frontiers():
 
 
 def test_frequency_planner_prefers_rarely_seen_cells():
-    og = ObservedGrid((8, 8), 0.25, [0.0, 0.0], 1.5)
+    og = ObservedSlice((8, 8), 0.25, [0.0, 0.0], 1.5)
     og.passes[:, :] = 1
     og.seen[:, :] = 10
     og.seen[1, 6] = 0  # one rarely seen cell
@@ -144,7 +144,7 @@ def test_frequency_planner_prefers_rarely_seen_cells():
 
 def test_observed_grid_like_mapper_grid():
     grid = GridMap(np.zeros((5, 7), np.int8), 0.3, np.array([1.0, 2.0, 1.5]))
-    og = ObservedGrid.like(grid, 1.5)
+    og = ObservedSlice.like(grid, 1.5)
     assert og.shape == (5, 7) and og.resolution == 0.3
     gm = og.to_grid_map()
     assert (gm.data == U).all() and gm.origin[2] == 1.5
@@ -153,7 +153,7 @@ def test_observed_grid_like_mapper_grid():
 def test_frequency_order_survives_underflowing_probabilities():
     from ap_planner.baselines import weighted_order
 
-    og = ObservedGrid((8, 8), 0.25, [0.0, 0.0], 1.5)
+    og = ObservedSlice((8, 8), 0.25, [0.0, 0.0], 1.5)
     og.passes[:, :] = 1
     og.seen[:, :] = 5000  # exp(-beta * 5000) underflows to 0 for all but one cell
     og.seen[1, 6] = 0

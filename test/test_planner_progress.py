@@ -8,7 +8,7 @@ import pytest
 
 from ap_msgs_py.occupancy import GridMap
 from ap_planner import planner as planner_mod
-from ap_planner.baselines import BaselinePlanner, ObservedGrid
+from ap_planner.baselines import BaselinePlanner, ObservedSlice
 from ap_planner.config import PlannerConfig
 from ap_planner.errors import PlannerError
 from ap_planner.information import ViewEntropies
@@ -139,7 +139,7 @@ def test_aborted_trajectory_blocks_its_goal():
 
 
 def _known_box(n=12, res=0.2):
-    og = ObservedGrid((n, n), res, [0.0, 0.0], 1.5)
+    og = ObservedSlice((n, n), res, [0.0, 0.0], 1.5)
     og.passes[1:-1, 1:-1] = 1
     og.hits[0, :] = og.hits[-1, :] = og.hits[:, 0] = og.hits[:, -1] = 1
     og.seen[:] = og.passes + og.hits

@@ -15,6 +15,14 @@ in the camera's depth-limited field of view, i.e. passed or hit).
 
 Both use the same trajectory machinery (path, time allocation, min-snap, ballerina yaw) as
 the predictive-information planner, so the comparison is on equal terms.
+
+Observation ingestion: the frames are paired by the same ``ap_msgs_py.sync``
+synchroniser and their pixels become rays by the same ``ap_msgs_py.camera.pixel_rays`` as in
+the mapper and the launcher's monitor; only the map they feed differs. :class:`ObservedSlice`
+is the baselines' own 2-D slice, not the mapper's 3-D ``ap_mapper.occupancy.ObservedGrid``:
+the paper's baselines see no NeRF and no mapper state, the planner package never imports
+the mapper (it may run on another machine), and a 2-D count map in numpy is what frontier
+and visit-frequency rules are defined on.
 """
 
 from __future__ import annotations
@@ -43,14 +51,14 @@ from .progress import ProgressGuard
 
 __all__ = [
     "BaselinePlanner",
-    "ObservedGrid",
+    "ObservedSlice",
     "frequency_distribution",
     "frontier_clusters",
     "frontier_mask",
 ]
 
 
-class ObservedGrid:
+class ObservedSlice:
     """Free / occupied / unknown counts at flight height, from depth images."""
 
     def __init__(
@@ -87,7 +95,7 @@ class ObservedGrid:
     @classmethod
     def like(
         cls, grid: GridMap, flight_height: float, config: BaselineConfig | None = None
-    ) -> ObservedGrid:
+    ) -> ObservedSlice:
         """An empty map with the geometry (shape, resolution, origin) of ``grid``."""
         return cls(grid.data.shape, grid.resolution, grid.origin, flight_height, config)
 
@@ -233,7 +241,7 @@ class BaselinePlanner:
     def __init__(
         self,
         mode: str,
-        observed: ObservedGrid,
+        observed: ObservedSlice,
         config: PlannerConfig | None = None,
         seed: int | None = None,
     ) -> None:

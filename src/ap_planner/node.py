@@ -49,7 +49,7 @@ from ap_msgs_py.status import STATUS_ABORTED, goal_status_to_id, is_terminal
 from ap_msgs_py.sync import ExactStampSynchronizer
 from ap_msgs_py.trajectory import matrices_to_path, states_to_trajectory
 
-from .baselines import BaselinePlanner, ObservedGrid
+from .baselines import BaselinePlanner, ObservedSlice
 from .config import PlannerConfig
 from .errors import PlannerError
 from .information import ViewEntropies
@@ -167,7 +167,7 @@ class PlannerNode(Node):
             self._error(f"bad occupancy grid: {err}")
             return
         if self.config.planner != "pi" and self.baseline is None:
-            observed = ObservedGrid.like(
+            observed = ObservedSlice.like(
                 self.grid, self.config.flight_height, self.config.baseline()
             )
             self.baseline = BaselinePlanner(self.config.planner, observed, self.config)
