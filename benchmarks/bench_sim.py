@@ -3,10 +3,17 @@
 Prints, for 640x480 and 160x120 views: rays/s of our Embree camera (ray cast only, two
 threads) and of trimesh's pure-numpy engine (``trimesh.ray.ray_triangle.RayMeshIntersector
 .intersects_first``, on a subset of the same rays), their ratio, and the time of a full
-colour + depth + class frame. Goals: >= 6 Mrays/s at 640x480 on 2 cores, frame < 80 ms.
+colour + depth + class frame. Then the frame against open3d's ray caster on the same rays
+(``open3d.t.geometry.RaycastingScene.cast_rays``, bare hits: no shading, no class, no
+colour), timed in the same loop, and the speed ratio open3d ms / our frame ms (>= 1.0: our
+full frame is at least as fast as open3d's bare cast). Goals: >= 6 Mrays/s at 640x480 on 2
+cores, frame < 80 ms, frame >= 1.0x open3d's bare cast (issue 13).
 
-Run: ``.venv/bin/python benchmarks/bench_sim.py [--triangles 200000] [--repeats 10]``
-(trimesh's engine needs the ``rtree`` package).
+Run: ``.venv/bin/python benchmarks/bench_sim.py [--triangles 200000] [--repeats 10]``.
+Peers: trimesh's engine needs the ``rtree`` package (the ``test`` extra); open3d comes with
+the ``bench`` extra (``pip install -e '.[bench]'``, the ``open3d-cpu`` wheel), which on
+Debian / Ubuntu also needs the system library libusb-1.0 (``apt-get install libusb-1.0-0``).
+A peer that cannot be imported is skipped with a one-line message.
 """
 
 from __future__ import annotations
@@ -80,6 +87,33 @@ def camera_rays(cam: RaycastCamera, T: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return o, d
 
 
+def open3d_scene(scene: Scene):
+    """open3d's ``RaycastingScene`` of the scene, or None (with a message) without open3d."""
+    try:
+        import open3d as o3d
+    except (ImportError, OSError) as err:
+        print(f"open3d peer skipped: cannot import open3d ({err}); install the bench extra "
+              "(open3d-cpu), which on Debian also needs libusb-1.0-0")
+        return None
+    rs = o3d.t.geometry.RaycastingScene()
+    rs.add_triangles(o3d.core.Tensor(np.ascontiguousarray(scene.vertices, np.float32)),
+                     o3d.core.Tensor(np.ascontiguousarray(scene.faces, np.uint32)))
+    return rs
+
+
+def open3d_rays(o: np.ndarray, d: np.ndarray):
+    """(N, 6) float32 open3d ray tensor of origins and directions (built outside the timing)."""
+    import open3d as o3d
+
+    return o3d.core.Tensor(np.concatenate([o, d], axis=1).astype(np.float32))
+
+
+def o3d_invalid_id() -> int:
+    import open3d as o3d
+
+    return int(o3d.t.geometry.RaycastingScene.INVALID_ID)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--triangles", type=int, default=200_000)
@@ -102,21 +136,34 @@ def main(argv: list[str] | None = None) -> int:
     except ImportError as err:
         tm = None
         print(f"trimesh engine unavailable: {err}")
+    o3d_scene = open3d_scene(scene)
     for w, h in ((640, 480), (160, 120)):
         cam = RaycastCamera.from_hfov(scene, w, h, 90.0)
         cam.render(views[0])  # warm-up
         n = w * h
-        cast, frame = [], []
+        cast, frame, frame_cpu, peer, peer_cpu, agree_o3d = [], [], [], [], [], []
+        if o3d_scene is not None:
+            o3d_scene.cast_rays(open3d_rays(*camera_rays(cam, views[0])))  # warm-up
         for r in range(args.repeats):
             T = views[r % len(views)]
             o, d = camera_rays(cam, T)
             o32, d32 = o.astype(np.float32), d.astype(np.float32)
             t = time.perf_counter()
-            scene.raycaster.intersect(o32, d32)
+            hits = scene.raycaster.intersect(o32, d32)
             cast.append(time.perf_counter() - t)
-            t = time.perf_counter()
+            c, t = time.process_time(), time.perf_counter()
             cam.render(T)
             frame.append(time.perf_counter() - t)
+            frame_cpu.append(time.process_time() - c)
+            if o3d_scene is not None:
+                rays = open3d_rays(o, d)
+                c, t = time.process_time(), time.perf_counter()
+                ans = o3d_scene.cast_rays(rays)
+                peer.append(time.perf_counter() - t)
+                peer_cpu.append(time.process_time() - c)
+                ids = ans["primitive_ids"].numpy().astype(np.int64)
+                ids[ids == o3d_invalid_id()] = -1
+                agree_o3d.append(float(np.mean(ids == hits.face)))
         ours = n / float(np.median(cast))
         line = (f"{w}x{h}: ours {ours / 1e6:6.2f} Mrays/s (ray cast, median of "
                 f"{args.repeats}); full colour+depth+class frame {np.median(frame) * 1e3:6.1f} ms "
@@ -134,6 +181,16 @@ def main(argv: list[str] | None = None) -> int:
             line += (f"; trimesh {theirs:8.0f} rays/s ({k} rays); ratio "
                      f"{ours / theirs:.0f}x; same first face on {agree:.1%}")
         print(line)
+        if o3d_scene is not None:
+            ms_ours, ms_o3d = np.median(frame) * 1e3, np.median(peer) * 1e3
+            print(f"{w}x{h}: open3d cast_rays (bare hits) {ms_o3d:6.1f} ms "
+                  f"({n / np.median(peer) / 1e6:5.2f} Mrays/s, min {np.min(peer) * 1e3:.1f}, "
+                  f"CPU {np.median(peer_cpu) * 1e3:.1f} ms); our full frame {ms_ours:6.1f} ms "
+                  f"(min {np.min(frame) * 1e3:.1f}, CPU {np.median(frame_cpu) * 1e3:.1f} ms); "
+                  f"speed ratio ours/open3d {ms_o3d / ms_ours:.2f}x (medians; mins "
+                  f"{np.min(peer) / np.min(frame):.2f}x, CPU "
+                  f"{np.median(peer_cpu) / np.median(frame_cpu):.2f}x); same first face on "
+                  f"{np.mean(agree_o3d):.2%}")
     return 0
 
 

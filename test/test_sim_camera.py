@@ -2,14 +2,27 @@
 
 from __future__ import annotations
 
+import dataclasses
+import threading
+
 import numpy as np
 import pytest
 
-from ap_sim.camera import RaycastCamera, intrinsics_from_hfov
+from ap_sim.camera import LIGHT_DIRECTION, RaycastCamera, intrinsics_from_hfov
 from ap_sim.errors import SimError
 from ap_sim.generator import generate_apartment
 from ap_sim.ground_truth import yaw_camera_pose
-from ap_sim.scene import PATTERN_FLAT, PATTERN_PLASTER, Scene, make_object
+from ap_sim.raycast import Raycaster
+from ap_sim.scene import (
+    N_PATTERNS,
+    PATTERN_FLAT,
+    PATTERN_PLASTER,
+    PATTERN_RUG,
+    PATTERN_WOOD,
+    Scene,
+    apply_pattern,
+    make_object,
+)
 
 W, H = 32, 24
 
@@ -180,3 +193,95 @@ def test_generated_scene_render_and_intrinsics():
         cam.render(np.eye(3))
     with pytest.raises(SimError):
         RaycastCamera(scene, 0, 10, K)
+
+
+def _reference_frame(cam, T):
+    """The camera's images the straightforward way: one ``intersect`` of all rays, then
+    ``Scene.base_color`` times the Lambert factor through ``apply_pattern`` on (N, 3) arrays."""
+    scene = cam.scene
+    T = np.asarray(T, dtype=np.float64)
+    o = T[:3, 3].astype(np.float32)
+    dirs = cam._dirs_cam @ T[:3, :3].T.astype(np.float32)
+    hits = scene.raycaster.intersect(o, dirs)
+    hit = hits.face >= 0
+    fc = np.where(hit, hits.face, 0)
+    t = np.where(hit, hits.t, np.float32(0.0))
+    light = (LIGHT_DIRECTION / np.linalg.norm(LIGHT_DIRECTION)).astype(np.float32)
+    lam = np.abs(scene.face_normals @ light)
+    shade = (cam.ambient + (1.0 - cam.ambient) * lam).astype(np.float32)
+    base = scene.base_color(fc, hits.u, hits.v) * shade[fc, None]
+    pts = dirs * t[:, None] + o
+    col = apply_pattern(base, scene.face_pattern[fc], pts)
+    rgb = (col * 255.0 + 0.5).astype(np.uint8)
+    rgb[~hit] = cam.background
+    sem = np.where(hit, scene.face_class[fc], 0).astype(np.uint16)
+    h, w = cam.height, cam.width
+    return rgb.reshape(h, w, 3), hits.t.reshape(h, w), sem.reshape(h, w)
+
+
+def _mixed_pattern_scene(vertex_color=False):
+    """The plane-and-box scene with every pattern kind: wall triangles rug and wood, the box
+    faces cycling through all kinds; optionally with random per-vertex colours."""
+    scene = _plane_and_box_scene()
+    n = len(scene.faces)
+    pattern = np.arange(n, dtype=np.uint8) % N_PATTERNS
+    pattern[:2] = [PATTERN_RUG, PATTERN_WOOD]
+    scene = dataclasses.replace(scene, face_pattern=pattern)
+    if vertex_color:
+        rng = np.random.default_rng(5)
+        vc = rng.uniform(0.0, 1.0, scene.vertices.shape).astype(np.float32)
+        scene = dataclasses.replace(scene, vertex_color=vc)
+    return scene
+
+
+@pytest.mark.parametrize("vertex_color", [False, True])
+@pytest.mark.parametrize("size", [(32, 24), (160, 90), (256, 200)])
+def test_render_equals_straightforward_shading_bit_for_bit(vertex_color, size):
+    """The row-block, planar, table-driven fast path changes no bit of any image."""
+    scene = _mixed_pattern_scene(vertex_color)
+    w, h = size
+    cam = RaycastCamera.from_hfov(scene, w, h, 90.0, background=(7, 8, 9))
+    rug_pixels = 0
+    for T in (
+        _look([0.3, -0.2, 0.1], 0.2, 0.25),  # box and wall
+        _look([1.0, -1.2, 0.6], 0.6, 0.3),  # box corner, three faces
+        _look([0.0, 8.5, 0.5], 0.0, -0.1),  # past the wall's edge: misses
+    ):
+        frame = cam.render(T)
+        rgb, depth, sem = _reference_frame(cam, T)
+        np.testing.assert_array_equal(frame.rgb, rgb)
+        np.testing.assert_array_equal(frame.depth, depth)
+        np.testing.assert_array_equal(frame.semantic, sem)
+        assert frame.rgb.flags.c_contiguous and frame.depth.flags.c_contiguous
+        faces = scene.raycaster.intersect(
+            T[:3, 3], cam._dirs_cam @ T[:3, :3].T.astype(np.float32)
+        ).face
+        rug_pixels += int(np.sum(scene.face_pattern[faces[faces >= 0]] == PATTERN_RUG))
+    assert rug_pixels > 0
+    assert np.isinf(frame.depth).any() and (frame.rgb == [7, 8, 9]).all(axis=-1).any()
+    if w * h >= 4 * 2048:
+        assert len(cam._rows) - 1 >= 2  # more than one row block was exercised
+
+
+def test_map_blocks_runs_each_block_once_and_reraises():
+    v = np.array([[0.0, 0, 1], [1, 0, 1], [0, 1, 1]])
+    rc = Raycaster(v, np.array([[0, 1, 2]]), threads=2)
+    seen, lock = [], threading.Lock()
+
+    def fn(i):
+        with lock:
+            seen.append(i)
+        return i * i
+
+    assert rc.map_blocks(fn, 9) == [i * i for i in range(9)]
+    assert sorted(seen) == list(range(9))
+
+    def bad(i):
+        if i == 3:
+            raise ValueError("block 3")
+        return i
+
+    with pytest.raises(ValueError, match="block 3"):
+        rc.map_blocks(bad, 8)
+    rc.close()
+    assert rc.map_blocks(fn, 3) == [0, 1, 4]

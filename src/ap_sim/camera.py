@@ -5,8 +5,18 @@ frame (z forward, x right, y down; ``ap_msgs_py.camera.pixel_rays``). The ray di
 keeps z = 1 in the camera frame, so Embree's hit parameter is directly the depth along the
 optical axis (REP 118). Colour is the scene's surface colour times Lambertian shading from a
 fixed world-frame light plus ambient: view-independent, as a NeRF assumes, while the geometry
-still shows. The image is split into row blocks traced and shaded on the raycaster's thread
-pool (Embree releases the GIL, as do the numpy kernels of the shading).
+still shows. The image is split into row blocks of about 24k rays, traced and shaded on the
+raycaster's thread pool (Embree releases the GIL, as do the numpy kernels of the shading);
+small blocks keep the shading's arrays in cache and let the two threads share the work evenly.
+
+The shading is :meth:`Scene.surface_color` (``apply_pattern``) times the face's Lambert
+factor, computed with the same float32 operations in the same order, so the images are
+bit-identical to that straightforward formulation (``test_sim_camera.py`` checks it), but
+laid out for speed: per-face tables (shaded colour, class, pattern offset) with one extra
+entry that a miss (face -1) reads, colour channels in planes, the fine pattern as one value
+per lattice cell (its channels are equal for every pattern but the rug, which is patched),
+the coarse brightness tabulated per pattern kind, and the coarse lattice cell taken from the
+fine one (``floor(p * 12.5) == floor(p * 200) >> 4`` exactly, as 12.5 = 200 / 16).
 """
 
 from __future__ import annotations
@@ -18,10 +28,30 @@ import numpy.typing as npt
 
 from ap_msgs_py.camera import pixel_rays
 from ap_sim.errors import SimError
-from ap_sim.scene import Scene, apply_pattern
+from ap_sim.raycast import shared_origin
+from ap_sim.scene import (
+    _COARSE_CELL,
+    _FINE_CELL,
+    _LUT_BITS,
+    PATTERN_RUG,
+    Scene,
+    _pattern_lookup_tables,
+    _pattern_tables,
+)
 
 LIGHT_DIRECTION = np.array([0.35, 0.55, 0.76])
 """Unit vector towards the directional light, world frame (mostly from above)."""
+
+_BLOCK_RAYS = 24_576
+"""Rays per row block of a frame (about; whole rows, at least 2048 rays a block)."""
+_LUT_MASK = (1 << _LUT_BITS) - 1
+_KIND_SHIFT = 3 * _LUT_BITS
+_COARSE_SHIFT = 4
+"""The coarse lattice cell (8 cm) is 16 = 2**4 fine cells (5 mm): floor(p / 8 cm) is the fine
+cell index shifted right by 4, bit for bit, because the float32 scale factors 12.5 and 200
+differ by a power of two (a product's rounding commutes with it). Checked below."""
+if np.float32(1.0 / _COARSE_CELL) * (1 << _COARSE_SHIFT) != np.float32(1.0 / _FINE_CELL):
+    raise ImportError("ap_sim.camera: the coarse pattern cell must be 16 fine cells")
 
 
 class Frame(NamedTuple):
@@ -92,15 +122,34 @@ class RaycastCamera:
         self._dirs_cam = (
             pixel_rays(K, self.width, self.height).reshape(-1, 3).astype(np.float32)
         )
+        # The same rays in planes (3, H*W): R @ planes gives the world rays in planes with the
+        # same bits as rays @ R.T, and the shading reads planes at full speed.
+        self._dirs_cam_planes = np.ascontiguousarray(self._dirs_cam.T)
         self._raycaster = scene.raycaster
-        # Row blocks: one per thread, but at least 2048 rays each.
-        n_blocks = max(1, min(self._raycaster.threads, (self.width * self.height) // 2048))
+        # Row blocks of about _BLOCK_RAYS rays, a multiple of the thread count (the threads
+        # finish together), at least 2048 rays each (fewer blocks for small images).
+        n = self.width * self.height
+        threads = self._raycaster.threads
+        n_blocks = -(-max(threads, -(-n // _BLOCK_RAYS)) // threads) * threads
+        n_blocks = max(1, min(n_blocks, n // 2048, self.height))
         self._rows = np.linspace(0, self.height, n_blocks + 1).astype(int)
         light = LIGHT_DIRECTION / np.linalg.norm(LIGHT_DIRECTION)
         lam = np.abs(scene.face_normals @ light.astype(np.float32))
         # Two-sided Lambert (thin surfaces are seen from both sides).
         self._face_shade = (self.ambient + (1.0 - self.ambient) * lam).astype(np.float32)
         self._shaded_face_color = scene.face_color * self._face_shade[:, None]
+        # Per-face tables with one more entry, read by a miss (face -1, np.take's "wrap"):
+        # the background colour (exact through the uint8 conversion), class 0, flat pattern.
+        bg = (self.background.astype(np.float32) / np.float32(255.0))[:, None]
+        self._face_rgb = np.ascontiguousarray(
+            np.concatenate([self._shaded_face_color.T, bg], axis=1), dtype=np.float32
+        )
+        self._face_class = np.append(scene.face_class, np.uint16(0)).astype(np.uint16)
+        kinds = scene.face_pattern.astype(np.int32)
+        self._face_kind_offset = np.append(kinds << _KIND_SHIFT, 0).astype(np.int32)
+        self._has_rug = bool(np.any(kinds == PATTERN_RUG))
+        self._fine_gray, self._coarse_gain = _pattern_lookup_tables()
+        self._fine_rgb = _pattern_tables()[0]
 
     @classmethod
     def from_hfov(
@@ -141,34 +190,75 @@ class RaycastCamera:
         scene = self.scene
 
         origin32 = origin.astype(np.float32)
+        origin_col = origin32[:, None]
+        R32 = R.astype(np.float32)
+        depth_f = depth.reshape(-1)
+        semantic_f = semantic.reshape(-1)
+        rgb_f = rgb.reshape(-1, 3)
+        vertex_color = scene.vertex_color is not None
 
         def block(i: int) -> None:
-            r0, r1 = self._rows[i], self._rows[i + 1]
-            dirs = self._dirs_cam[r0 * w : r1 * w] @ R.T.astype(np.float32)
-            t, face, hu, hv = self._raycaster._run_block(
-                np.ascontiguousarray(np.broadcast_to(origin32, dirs.shape)), dirs
-            )
-            depth[r0:r1] = t.reshape(r1 - r0, w)
-            miss = face < 0
-            any_miss = bool(miss.any())
-            fc = np.maximum(face, 0) if any_miss else face
-            t_hit = np.where(miss, np.float32(0.0), t) if any_miss else t
-            sem = scene.face_class[fc]
-            if scene.vertex_color is None:
-                base = self._shaded_face_color[fc]
-            else:
-                base = scene.base_color(fc, hu, hv) * self._face_shade[fc, None]
-            pts = dirs * t_hit[:, None]
-            pts += origin32
-            col = apply_pattern(base, scene.face_pattern[fc], pts)
-            col *= 255.0
-            col += 0.5
-            rgb8 = col.astype(np.uint8)
+            a, b = self._rows[i] * w, self._rows[i + 1] * w
+            n = b - a
+            dirs = R32 @ self._dirs_cam_planes[:, a:b]  # (3, n) world rays in planes
+            t, face32, hu, hv = self._raycaster._cast(shared_origin(origin32, n), dirs.T)
+            face = face32.astype(np.intp)  # np.take converts other index types on every call
+            any_miss = bool(face32.min() < 0)
+            miss = face < 0 if any_miss else None
+            np.copyto(depth_f[a:b], t)
             if any_miss:
-                sem[miss] = 0
-                rgb8[miss] = self.background
-            semantic[r0:r1] = sem.reshape(r1 - r0, w)
-            rgb[r0:r1] = rgb8.reshape(r1 - r0, w, 3)
+                depth_f[a:b][miss] = np.inf
+                t = np.where(miss, np.float32(0.0), t)
+            np.take(self._face_class, face, out=semantic_f[a:b], mode="wrap")
+            koff = np.take(self._face_kind_offset, face, mode="wrap")
+            # Hit points in planes (x, y, z rows), then their fine lattice cells.
+            q = dirs * t
+            q += origin_col
+            q *= np.float32(1.0 / _FINE_CELL)
+            np.floor(q, out=q)
+            qi = q.astype(np.int32)
+            cell = qi & _LUT_MASK
+            fine_idx = cell[0] << (2 * _LUT_BITS)
+            cell[1] <<= _LUT_BITS
+            fine_idx |= cell[1]
+            fine_idx |= cell[2]
+            fine_idx += koff
+            qi >>= _COARSE_SHIFT
+            qi &= _LUT_MASK
+            coarse_idx = qi[0] << (2 * _LUT_BITS)
+            qi[1] <<= _LUT_BITS
+            coarse_idx |= qi[1]
+            coarse_idx |= qi[2]
+            coarse_idx += koff
+            fine = np.take(self._fine_gray, fine_idx, mode="wrap")
+            gain = np.take(self._coarse_gain, coarse_idx, mode="wrap")
+            # Base colour (shaded), times the fine factor.
+            if not vertex_color:
+                col = np.empty((3, n), np.float32)
+                for c in range(3):
+                    np.take(self._face_rgb[c], face, out=col[c], mode="wrap")
+                col *= fine
+            else:
+                fc = np.maximum(face, 0) if any_miss else face
+                base = scene.base_color(fc, hu, hv) * self._face_shade[fc, None]
+                col = np.multiply(base.T, fine)
+            if self._has_rug:
+                rug = np.flatnonzero(koff == (PATTERN_RUG << _KIND_SHIFT))
+                if len(rug):
+                    if not vertex_color:
+                        base_rug = np.take(self._face_rgb, face[rug], axis=1)
+                    else:
+                        base_rug = base[rug].T
+                    col[:, rug] = base_rug * self._fine_rgb[fine_idx[rug]].T
+            col *= gain
+            np.clip(col, np.float32(0.0), np.float32(1.0), out=col)
+            col *= np.float32(255.0)
+            col += np.float32(0.5)
+            out = rgb_f[a:b]
+            for c in range(3):
+                np.copyto(out[:, c], col[c], casting="unsafe")
+            if vertex_color and any_miss:
+                out[miss] = self.background
 
         self._raycaster.map_blocks(block, len(self._rows) - 1)
         return Frame(rgb, depth, semantic)

@@ -6,6 +6,7 @@ and traced from a small thread pool scale with the number of cores.
 
 from __future__ import annotations
 
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
 
@@ -34,6 +35,21 @@ class Hits(NamedTuple):
     face: npt.NDArray[np.int32]
     u: npt.NDArray[np.float32]
     v: npt.NDArray[np.float32]
+
+
+def shared_origin(origin: npt.ArrayLike, n: int) -> npt.NDArray[np.float32]:
+    """(n, 3) float32 zero-stride view of one ray origin (no copy; Embree reads it n times).
+
+    Args:
+        origin: (3,) the origin.
+        n: number of rays.
+
+    Returns:
+        A writable-flagged view (embreex's buffer arguments do not accept read-only arrays
+        in every release), never to be written to.
+    """
+    o = np.array(origin, dtype=np.float32).reshape(3)
+    return np.ndarray((int(n), 3), np.float32, buffer=o, strides=(0, o.itemsize))
 
 
 class Raycaster:
@@ -70,14 +86,23 @@ class Raycaster:
         self.threads = int(threads)
         self._pool = ThreadPoolExecutor(max_workers=self.threads) if self.threads > 1 else None
 
+    def _cast(
+        self, origins: np.ndarray, directions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Embree's raw answer: tfar (1e37 on a miss), primID (-1), u, v; no GIL held.
+
+        ``origins`` and ``directions`` are (N, 3) float32; either may be a strided view (a
+        shared origin as a zero-stride view, see :func:`shared_origin`).
+        """
+        out = self._scene.run(origins, directions, output=True)
+        return out["tfar"], out["primID"], out["u"], out["v"]
+
     def _run_block(
         self, origins: np.ndarray, directions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        out = self._scene.run(origins, directions, output=True)
-        face = out["primID"]
-        t = out["tfar"]
+        t, face, u, v = self._cast(origins, directions)
         t = np.where(face >= 0, t, np.float32(np.inf)).astype(np.float32, copy=False)
-        return t, face, out["u"], out["v"]
+        return t, face, u, v
 
     def intersect(self, origins: npt.ArrayLike, directions: npt.ArrayLike) -> Hits:
         """Trace rays and return their first hits.
@@ -91,9 +116,12 @@ class Raycaster:
         """
         dirs = np.ascontiguousarray(directions, dtype=np.float32).reshape(-1, 3)
         orig = np.asarray(origins, dtype=np.float32)
-        if orig.ndim == 1:
-            orig = np.broadcast_to(orig, dirs.shape)
-        orig = np.ascontiguousarray(orig.reshape(-1, 3))
+        if orig.shape == (3,):
+            orig = shared_origin(orig, len(dirs))
+        else:
+            if orig.ndim == 1:
+                orig = np.broadcast_to(orig, dirs.shape)
+            orig = np.ascontiguousarray(orig.reshape(-1, 3))
         if len(orig) != len(dirs):
             raise SimError(
                 f"ray origins and directions must match; got {len(orig)} and {len(dirs)}"
@@ -113,18 +141,52 @@ class Raycaster:
         return Hits(*(np.concatenate([p[i] for p in parts]) for i in range(4)))
 
     def map_blocks(self, fn, n_blocks: int) -> list:
-        """Run ``fn(block_index)`` for each block on the raycaster's thread pool.
+        """Run ``fn(block_index)`` for each block on ``threads`` threads.
+
+        The calling thread works too, alongside ``threads - 1`` workers of the pool; each
+        takes the next block not yet taken, so uneven blocks still share out evenly, and a
+        worker that is slow to be scheduled (a busy machine) delays nothing: the caller
+        takes its blocks.
 
         Args:
             fn: callable taking a block index and returning anything.
             n_blocks: number of blocks.
 
         Returns:
-            The results in block order.
+            The results in block order (the first exception raised by ``fn``, if any, is
+            re-raised once every thread has stopped).
         """
-        if self._pool is None or n_blocks == 1:
+        if self._pool is None or n_blocks <= 1:
             return [fn(i) for i in range(n_blocks)]
-        return list(self._pool.map(fn, range(n_blocks)))
+        results: list = [None] * n_blocks
+        lock = threading.Lock()
+        state = {"next": 0, "failed": False}
+
+        def work() -> None:
+            while True:
+                with lock:
+                    i = state["next"]
+                    if i >= n_blocks or state["failed"]:
+                        return
+                    state["next"] = i + 1
+                try:
+                    results[i] = fn(i)
+                except BaseException:
+                    state["failed"] = True
+                    raise
+
+        futures = [self._pool.submit(work) for _ in range(min(self.threads, n_blocks) - 1)]
+        try:
+            work()
+        finally:
+            errors = []
+            for f in futures:
+                err = f.exception()
+                if err is not None:
+                    errors.append(err)
+        if errors:
+            raise errors[0]
+        return results
 
     def close(self) -> None:
         """Shut the thread pool down (the raycaster stays usable single-threaded)."""
@@ -137,4 +199,5 @@ class Raycaster:
 __all__ = [
     "Hits",
     "Raycaster",
+    "shared_origin",
 ]

@@ -415,6 +415,32 @@ def _pattern_tables() -> tuple[np.ndarray, np.ndarray]:
     return fine, coarse.astype(np.float32)
 
 
+_GRAY_KINDS = tuple(k for k in range(N_PATTERNS) if k != PATTERN_RUG)
+"""Pattern kinds whose fine factor is the same in all three channels (all but the rug)."""
+
+
+@lru_cache(maxsize=1)
+def _pattern_lookup_tables() -> tuple[np.ndarray, np.ndarray]:
+    """The pattern tables in the form the camera's fast path reads (same values, other layout).
+
+    Returns:
+        fine_gray: (N_PATTERNS * 64^3,) float32 channel 0 of the fine table; for every kind
+            but ``PATTERN_RUG`` all three channels equal it (checked here).
+        coarse_gain: (N_PATTERNS * 64^3,) float32 ``1 + _COARSE_STRENGTH[kind] * coarse``
+            at ``kind * 64^3 + coarse index``, the same float32 operations as
+            :func:`apply_pattern`, tabulated per kind.
+    """
+    fine, coarse = _pattern_tables()
+    per_kind = fine.reshape(N_PATTERNS, -1, 3)
+    for k in _GRAY_KINDS:
+        if not (np.array_equal(per_kind[k, :, 0], per_kind[k, :, 1])
+                and np.array_equal(per_kind[k, :, 0], per_kind[k, :, 2])):
+            raise AssertionError(f"pattern {k}: fine factors differ between channels")
+    fine_gray = np.ascontiguousarray(fine[:, 0])
+    gain = np.concatenate([1.0 + _COARSE_STRENGTH[k] * coarse for k in range(N_PATTERNS)])
+    return fine_gray, gain.astype(np.float32, copy=False)
+
+
 def _lattice_index(points: np.ndarray, cell: float) -> np.ndarray:
     q = np.floor(points * np.float32(1.0 / cell)).astype(np.int32) & (_LUT_N - 1)
     return (q[:, 0] << (2 * _LUT_BITS)) | (q[:, 1] << _LUT_BITS) | q[:, 2]
