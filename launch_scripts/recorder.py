@@ -388,7 +388,7 @@ class BagRecorder:
         if mcap is not None:
             try:
                 kept = salvage_mcap(mcap)
-                from launch_scripts.replay import BagReadError, read_bag
+                from launch_scripts.bag_reader import BagReadError, read_bag
 
                 try:
                     self.salvaged = sum(1 for _ in read_bag(mcap))

@@ -12,7 +12,10 @@ caps the message rate in either mode. Before the first message the player waits 
 a subscriber to appear.
 
 A truncated or damaged bag raises :class:`BagReadError` naming the file, the byte offset of the
-first damaged record and how many messages before it are intact.
+first damaged record and how many messages before it are intact. Reading the bag is
+:mod:`launch_scripts.bag_reader`'s job (its structural check, :mod:`launch_scripts.mcap_check`);
+this module paces and publishes, and holds the command line. The reading names
+(``BagReadError``, ``read_bag``, ``bag_topics``, ...) are importable from here too.
 
 Command line::
 
@@ -22,13 +25,11 @@ Command line::
 from __future__ import annotations
 
 import argparse
-import mmap
 import signal
-import struct
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -38,9 +39,16 @@ from rclpy.duration import Duration
 from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
-from rosbags.interfaces import Qos
-from rosbags.rosbag2 import Reader, ReaderError
 
+# Reading and checking bags lives in bag_reader / mcap_check; re-exported for importers.
+from launch_scripts.bag_reader import (
+    BagMessage,
+    BagReadError,
+    BagTopic,
+    bag_topics,
+    read_bag,
+)
+from launch_scripts.mcap_check import Damage, locate_damage
 from launch_scripts.recorder import RecorderError, message_class, qos_from_rosbags
 
 __all__ = [
@@ -55,69 +63,6 @@ __all__ = [
     "read_bag",
     "replay",
 ]
-
-_MAGIC = b"\x89MCAP0\r\n"
-# MCAP opcodes (https://mcap.dev/spec): 0x01 header ... 0x0F data end; 0x80-0xFF user records.
-_OP_HEADER, _OP_FOOTER, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x01, 0x02, 0x04, 0x05, 0x06
-_OP_NAMES = {
-    0x01: "header", 0x02: "footer", 0x03: "schema", 0x04: "channel", 0x05: "message",
-    0x06: "chunk", 0x07: "message index", 0x08: "chunk index", 0x09: "attachment",
-    0x0A: "attachment index", 0x0B: "statistics", 0x0C: "metadata", 0x0D: "metadata index",
-    0x0E: "summary offset", 0x0F: "data end",
-}
-
-
-class BagReadError(ValueError):
-    """A bag cannot be read; the message names the file and where reading failed."""
-
-    def __init__(self, message: str, *, file: Path, offset: int | None = None,
-                 index: int | None = None) -> None:
-        super().__init__(message)
-        self.file = file
-        """The file (bag directory or ``.mcap``) that failed."""
-        self.offset = offset
-        """Byte offset of the first damaged record in the ``.mcap``, when found."""
-        self.index = index
-        """Number of messages read successfully before the failure."""
-
-
-class BagTopic(NamedTuple):
-    """One topic of a bag."""
-
-    name: str
-    """Topic name."""
-    msgtype: str
-    """Message type, e.g. ``sensor_msgs/msg/Image``."""
-    count: int
-    """Messages on the topic."""
-    offered_qos: tuple[Qos, ...]
-    """QoS profiles the recorded publishers offered."""
-
-
-class BagMessage(NamedTuple):
-    """One recorded message."""
-
-    index: int
-    """Position in the bag's (time-ordered) message sequence, from 0."""
-    topic: str
-    """Topic name."""
-    msgtype: str
-    """Message type."""
-    timestamp_ns: int
-    """Receive time at recording, ns."""
-    data: bytes
-    """Serialized CDR message."""
-
-
-class Damage(NamedTuple):
-    """Where an MCAP file stops being readable."""
-
-    offset: int
-    """Byte offset of the first bad record."""
-    messages_before: int
-    """Complete message records before it."""
-    reason: str
-    """What is wrong there."""
 
 
 class ReplayStats(NamedTuple):
@@ -135,255 +80,6 @@ class ReplayStats(NamedTuple):
     """Publishes after which a subscriber did not acknowledge within the timeout."""
 
 
-# ---------------------------------------------------------------------------- reading
-def _mcap_files(path: Path) -> list[Path]:
-    if path.is_file():
-        return [path]
-    return sorted(path.glob("*.mcap"))
-
-
-MAX_CHUNK_BYTES = 256 * 2**20
-"""Largest decompressed MCAP chunk the structural check accepts (a zstd bomb of a few kB
-could otherwise decompress to gigabytes)."""
-
-
-def _zstd_decompress(data: bytes, size: int) -> bytes:
-    """Decompress a chunk to at most its declared ``size`` bytes (more is damage)."""
-    if sys.version_info >= (3, 14):  # pragma: no cover
-        from compression import zstd
-    else:
-        from backports import zstd
-    if size > MAX_CHUNK_BYTES:
-        raise ValueError(f"declares {size} uncompressed bytes (at most {MAX_CHUNK_BYTES})")
-    out = zstd.ZstdDecompressor().decompress(data, max_length=size + 1)
-    if len(out) != size:
-        raise ValueError(f"decompresses to {len(out)} bytes{'+' if len(out) > size else ''}, "
-                         f"its header declares {size}")
-    return out
-
-
-def locate_damage(mcap_path: str | Path) -> Damage | None:
-    """Walk an MCAP file record by record and report the first damaged or missing record.
-
-    Checks record framing at top level and inside chunks (lengths within bounds, known
-    opcodes, message records long enough and on a declared channel) and that the file ends
-    with a footer and the closing magic.
-
-    Returns:
-        None if the file is structurally sound, else where and why it is not.
-    """
-    path = Path(mcap_path)
-    with path.open("rb") as f:
-        size = path.stat().st_size
-        if size == 0:
-            return Damage(0, 0, "the file is empty")
-        with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as data:
-            return _walk(data, size)
-
-
-def _walk(data: Any, size: int) -> Damage | None:
-    """:func:`locate_damage` on a buffer (bytes or mmap) of ``size`` bytes."""
-    if data[:8] != _MAGIC:
-        return Damage(0, 0, "the file does not start with the MCAP magic")
-    pos, messages = 8, 0
-    channels: set[int] = set()
-    starts: dict[int, int] = {}  # top-level record offset -> opcode
-    chunk_refs: list[int] = []  # chunk offsets named by chunk index records
-
-    def walk_records(buf: bytes, start: int, end: int, base: int) -> Damage | None:
-        """Check the records of one chunk; ``base`` maps buffer positions to file offsets."""
-        nonlocal messages
-        p = start
-        while p < end:
-            if p + 9 > end:
-                return Damage(base + p, messages, "a record header is cut off")
-            op, length = buf[p], struct.unpack_from("<Q", buf, p + 1)[0]
-            if op == _OP_CHANNEL and p + 11 <= end:
-                channels.add(struct.unpack_from("<H", buf, p + 9)[0])
-            if op == _OP_MESSAGE:
-                if length < 22 or p + 9 + length > end:
-                    return Damage(base + p, messages,
-                                  f"message record of length {length} does not fit its chunk")
-                if struct.unpack_from("<H", buf, p + 9)[0] not in channels:
-                    return Damage(base + p, messages, "message on an undeclared channel")
-                messages += 1
-            elif op not in (0x03, 0x04) or p + 9 + length > end:
-                return Damage(base + p, messages,
-                              f"unexpected record (opcode 0x{op:02x}, length {length}) in chunk")
-            p += 9 + length
-        return None
-
-    while True:
-        if pos + 9 > size:
-            return Damage(pos, messages, "the file ends without a footer (truncated: the "
-                          "recorder did not close the bag)")
-        op, length = data[pos], struct.unpack_from("<Q", data, pos + 1)[0]
-        name = _OP_NAMES.get(op)
-        if name is None and op < 0x80:
-            return Damage(pos, messages, f"unknown record opcode 0x{op:02x}")
-        end = pos + 9 + length
-        if end > size:
-            return Damage(pos, messages, f"{name or 'user'} record of {length} bytes runs past "
-                          f"the end of the file ({size} bytes): truncated")
-        if op == _OP_CHANNEL and length >= 2:
-            channels.add(struct.unpack_from("<H", data, pos + 9)[0])
-        elif op == _OP_MESSAGE:
-            if length < 22:
-                return Damage(pos, messages, f"message record of length {length} < 22")
-            messages += 1
-        elif op == _OP_CHUNK:
-            body = pos + 9
-            if length < 40:
-                return Damage(pos, messages, f"chunk record of length {length} < 40")
-            (clen,) = struct.unpack_from("<I", data, body + 28)
-            cname = data[body + 32: body + 32 + clen].decode("utf-8", "replace")
-            rstart = body + 32 + clen + 8
-            if rstart > end:
-                return Damage(pos, messages, "chunk header runs past the chunk record")
-            (rlen,) = struct.unpack_from("<Q", data, rstart - 8)
-            if rstart + rlen > end:
-                return Damage(pos, messages, "chunk records run past the chunk record")
-            raw = data[rstart: rstart + rlen]
-            if cname == "zstd":
-                try:
-                    raw = _zstd_decompress(raw, struct.unpack_from("<Q", data, body + 16)[0])
-                except Exception as err:  # noqa: BLE001 - any decoder failure is damage
-                    return Damage(pos, messages, f"zstd chunk does not decompress: {err}")
-                damage = walk_records(raw, 0, len(raw), 0)
-                if damage is not None:  # offsets inside a compressed chunk: report the chunk
-                    damage = damage._replace(offset=pos, reason=f"in the chunk: {damage.reason}")
-            elif cname == "":
-                damage = walk_records(data, rstart, rstart + rlen, 0)
-            else:
-                return Damage(pos, messages, f"unsupported chunk compression {cname!r}")
-            if damage is not None:
-                return damage
-        elif op == 0x08 and length >= 24:  # chunk index: chunk_start_offset at byte 16
-            chunk_refs.append(struct.unpack_from("<Q", data, pos + 9 + 16)[0])
-        elif op == _OP_FOOTER:
-            if data[end:end + 8] != _MAGIC:
-                return Damage(end, messages, "the footer is not followed by the closing magic")
-            # Readers follow these offsets; each must be 0 (none) or a record seen above.
-            refs = ([("summary", o) for o in struct.unpack_from("<QQ", data, pos + 9)]
-                    if length >= 16 else [])
-            refs += [("chunk", o) for o in chunk_refs]
-            for what, off in refs:
-                if off and (off not in starts or (what == "chunk" and starts[off] != _OP_CHUNK)):
-                    return Damage(pos, messages, f"the {what} offset {off} in the summary does "
-                                  "not point at a record")
-            return None
-        starts[pos] = op
-        pos = end
-
-
-def _read_error(path: Path, err: BaseException, index: int | None) -> BagReadError:
-    """Build a BagReadError naming the file, the damaged offset and the message index."""
-    where = f" after {index} messages" if index is not None else ""
-    for mcap in _mcap_files(path):
-        try:
-            damage = locate_damage(mcap)
-        except OSError:
-            continue
-        if damage is not None:
-            return BagReadError(
-                f"bag '{path}': reading failed{where}: '{mcap}' is damaged at byte offset "
-                f"{damage.offset} of {mcap.stat().st_size} ({damage.reason}); "
-                f"{damage.messages_before} messages before it are intact [{err}]",
-                file=mcap, offset=damage.offset,
-                index=damage.messages_before if index is None else index,
-            )
-    return BagReadError(f"bag '{path}': reading failed{where}: {err}", file=path, index=index)
-
-
-# MemoryError and OverflowError: a length field that slipped past the structural walk and
-# asks for more than can be allocated (the allocation fails at once, nothing is used).
-_READ_ERRORS = (ReaderError, FileNotFoundError, OSError, struct.error, ValueError, KeyError,
-                IndexError, EOFError, MemoryError, OverflowError)
-
-
-def _open_reader(path: Path) -> Reader:
-    if not path.exists():
-        raise BagReadError(f"bag '{path}' does not exist", file=path)
-    if path.is_dir() and not (path / "metadata.yaml").exists():
-        files = _mcap_files(path)
-        hint = (f"; open the storage file directly: {files[0]}" if files else "")
-        err = FileNotFoundError(f"'{path}/metadata.yaml' is missing (the recorder did not "
-                                f"close the bag){hint}")
-        raise _read_error(path, err, None) from err
-    # The structural walk comes first: rosbags allocates whatever length a record claims, so a
-    # damaged length field of a few bytes would otherwise ask for gigabytes (MemoryError).
-    for mcap in _mcap_files(path):
-        try:
-            damage = locate_damage(mcap)
-        except OSError as err:
-            raise _read_error(path, err, None) from err
-        if damage is not None:
-            raise _read_error(path, ReaderError("structural check failed"), None)
-    try:
-        reader = Reader(path)
-        reader.open()
-    except _READ_ERRORS as err:
-        raise _read_error(path, err, None) from err
-    return reader
-
-
-def bag_topics(bag: str | Path) -> list[BagTopic]:
-    """Topics of a bag (directory or ``.mcap`` file) with type, count and offered QoS.
-
-    Raises:
-        BagReadError: the bag is missing, truncated or damaged.
-    """
-    path = Path(bag)
-    reader = _open_reader(path)
-    try:
-        return [
-            BagTopic(name, info.msgtype or "", info.msgcount,
-                     tuple(q for c in info.connections for q in c.ext.offered_qos_profiles))
-            for name, info in reader.topics.items()
-        ]
-    finally:
-        reader.close()
-
-
-def read_bag(
-    bag: str | Path, topics: Sequence[str] | None = None, check: bool = True
-) -> Iterator[BagMessage]:
-    """Yield a bag's messages in time order (optionally only ``topics``).
-
-    Args:
-        bag: bag directory or ``.mcap`` file.
-        topics: only these topics (None = all).
-        check: walk the MCAP records first (:func:`locate_damage`, one pass over the file) so
-            that a damaged bag fails before its first message rather than part-way.
-
-    Raises:
-        BagReadError: the bag is missing, truncated or damaged, or yields fewer messages than
-            its index lists.
-    """
-    path = Path(bag)
-    reader = _open_reader(path)
-    index = 0
-    try:
-        if check:
-            for mcap_file in _mcap_files(path):
-                if locate_damage(mcap_file) is not None:
-                    raise _read_error(path, ReaderError("structural check failed"), None)
-        conns = [c for c in reader.connections if topics is None or c.topic in topics]
-        expected = sum(c.msgcount for c in conns)
-        try:
-            for conn, ts, data in reader.messages(connections=conns):
-                yield BagMessage(index, conn.topic, conn.msgtype, int(ts), bytes(data))
-                index += 1
-        except _READ_ERRORS as err:
-            raise _read_error(path, err, index) from err
-        if index != expected:
-            err = ReaderError(f"read {index} messages, the bag's index lists {expected}")
-            raise _read_error(path, err, index)
-    finally:
-        reader.close()
-
-
-# ---------------------------------------------------------------------------- playing
 class _Spinner:
     """Spins an executor in a background thread while the replay publishes."""
 

@@ -108,7 +108,7 @@ def _bag_path(bag: Path) -> Path:
 
 
 def _recorded(bags: Sequence[Path]) -> Iterator[tuple[str, int, bytes]]:
-    from launch_scripts.replay import BagReadError, read_bag
+    from launch_scripts.bag_reader import BagReadError, read_bag
 
     for bag in bags:
         try:

@@ -2,7 +2,7 @@
 
 Each target takes ``bytes`` and feeds a parser with what they decode to: message fields a
 publisher can send (``ap_msgs_py``), scene files (PLY header and body, info_semantic.json,
-OBJ, GLB), MCAP bags (``launch_scripts.replay.read_bag``), trajectories flown by the
+OBJ, GLB), MCAP bags (``launch_scripts.bag_reader.read_bag``), trajectories flown by the
 simulator, render requests to the mapper and checkpoints. The parser may succeed or raise
 its package's own error (:data:`ALLOWED`); anything else propagates and is a failure.
 
@@ -603,7 +603,7 @@ def _bag_seed() -> bytes:
 
 def bag(data: bytes) -> None:
     """An MCAP file's bytes, read as a bag (the file itself, as ``replay`` may be given)."""
-    from launch_scripts.replay import BagReadError, bag_topics, read_bag
+    from launch_scripts.bag_reader import BagReadError, bag_topics, read_bag
 
     path = _write("bag/fuzz.mcap", data)
     try:

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-import launch_scripts.compare as compare
+import launch_scripts.compare_run as compare_run
 from launch_scripts.compare import (
     CompareError,
     RunSpec,
@@ -197,7 +197,7 @@ def test_run_grid_reuses_finished_runs_and_forwards_ctrl_c(grid, tmp_path, monke
         started.append(spec.name)
         return [sys.executable, "-c", script]
 
-    monkeypatch.setattr(compare, "explore_argv", fake_argv)
+    monkeypatch.setattr(compare_run, "explore_argv", fake_argv)
     (tmp_path / "0_pi_0").mkdir()
     (tmp_path / "0_pi_0" / "metrics.json").write_text("{}")
     interrupted = threading.Event()

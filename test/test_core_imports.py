@@ -10,6 +10,8 @@ import subprocess
 import sys
 import textwrap
 
+import pytest
+
 PACKAGES = ("ap_sim", "ap_mapper", "ap_planner", "ap_msgs_py")
 SKIPPED = ("node", "runtime", "__main__")
 
@@ -45,6 +47,7 @@ SCRIPT = textwrap.dedent(
 )
 
 
+@pytest.mark.slow
 def test_core_modules_do_not_import_rclpy():
     proc = subprocess.run(
         [sys.executable, "-c", SCRIPT, json.dumps([PACKAGES, SKIPPED])],
@@ -79,3 +82,20 @@ def test_checker_detects_rclpy():
     assert proc.returncode == 0, proc.stderr[-4000:]
     report = json.loads(proc.stdout.strip().splitlines()[-1])
     assert report["rclpy_by"] == "ap_msgs_py.runtime"
+
+
+def test_bag_reading_and_comparison_parts_do_not_import_rclpy():
+    # The pieces split out of launch_scripts/replay.py and compare.py need no ROS.
+    mods = ["launch_scripts.mcap_check", "launch_scripts.bag_reader",
+            "launch_scripts.compare_stats", "launch_scripts.compare_plot",
+            "launch_scripts.compare_run"]
+    script = (
+        "import importlib, sys\n"
+        f"for m in {mods!r}:\n"
+        "    importlib.import_module(m)\n"
+        "    assert 'rclpy' not in sys.modules, m\n"
+        "    assert importlib.import_module(m).__all__, m\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr[-4000:]

@@ -15,7 +15,7 @@ import uuid
 
 import pytest
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 CHILD = textwrap.dedent(
     """

@@ -140,6 +140,7 @@ def _session(scene, run_dir, checkpoint, dets, mesh_resolution=0.2):
     )
 
 
+@pytest.mark.slow
 def test_report_with_checkpoint(scene, checkpoint, tmp_path):
     gt, chosen, dets = _placed_detections(scene)
     metrics = evaluate_session(_session(scene, tmp_path, checkpoint, dets))
@@ -189,6 +190,7 @@ def test_report_with_checkpoint(scene, checkpoint, tmp_path):
     assert [r.elapsed_s for r in rows] == [0.0, 10.0, 20.0]
 
 
+@pytest.mark.slow
 def test_views_are_ground_truth_at_the_sim_camera(scene, checkpoint, tmp_path):
     _, _, dets = _placed_detections(scene)
     record, notes = build_record(_session(scene, tmp_path, checkpoint, dets, 0.0))
@@ -221,6 +223,7 @@ def test_report_without_checkpoint(scene, tmp_path):
     assert (tmp_path / "map.png").exists() and (tmp_path / "metrics.json").exists()
 
 
+@pytest.mark.slow
 def test_unreadable_checkpoint_still_gives_a_report(scene, tmp_path):
     bad = tmp_path / "checkpoint.pt"
     bad.write_bytes(b"not a checkpoint")

@@ -169,6 +169,7 @@ def test_tiny_exploration_end_to_end_and_bag_replays_into_a_fresh_mapper(tmp_pat
         ["--profile", "tiny", "--single-process", "--out", str(run), "--quiet",
          "--domain-id", str(domain), "--snapshot-at", "1000", "0.3"]
     )
+@pytest.mark.slow
     assert code == 0
     for name in ("params.yaml", "metrics.json", "iterations.csv", "checkpoint.pt"):
         assert (run / name).is_file(), name
@@ -187,6 +188,7 @@ def test_tiny_exploration_end_to_end_and_bag_replays_into_a_fresh_mapper(tmp_pat
     assert (run / "checkpoint_at_0.3m.pt").is_file()
     assert near["train_steps"] > 0 and near["psnr_db"] > 0.0
     assert far["target_m"] == 1000.0 and far["reached"] is False
+@pytest.mark.slow
     assert far["psnr_db"] == metrics["reconstruction"]["psnr_db"]
     rows = (run / "iterations.csv").read_text().strip().splitlines()
     assert len(rows) >= 2  # header + at least one iteration
@@ -206,6 +208,7 @@ def _replay_into_fresh_mapper(bag: Path, run: Path) -> None:
     from ap_msgs_py.geometry import matrices_to_pose_array
     from ap_msgs_py.runtime import parameters_from_dict, spin_until
     from launch_scripts.replay import replay
+@pytest.mark.slow
 
     params = yaml.safe_load((run / "params.yaml").read_text())["ap_mapper"]["ros__parameters"]
     params = {**params, "checkpoint_path": "", "resume": False}

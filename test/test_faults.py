@@ -129,6 +129,7 @@ def _checkpoint_stamps(path: Path) -> np.ndarray:
 # ---------------------------------------------------------------------------- (a) mapper
 
 
+@pytest.mark.slow
 def test_mapper_killed_then_resumed_loses_no_frame(tmp_path) -> None:
     from launch_scripts.resume import recorded_frame_stamps
 
@@ -181,6 +182,7 @@ def test_mapper_killed_then_resumed_loses_no_frame(tmp_path) -> None:
 # ---------------------------------------------------------------------------- (b) simulator
 
 
+@pytest.mark.slow
 def test_simulator_gone_mid_trajectory_planner_times_out_launcher_names_it(tmp_path) -> None:
     run, domain = tmp_path / "run", _domain(61)
     proc = _launch(run, domain, "--max-wall", "120")
@@ -208,6 +210,7 @@ def test_simulator_gone_mid_trajectory_planner_times_out_launcher_names_it(tmp_p
 # ---------------------------------------------------------------------------- (c) proxy
 
 
+@pytest.mark.slow
 def test_fault_proxy_counts_add_up_and_the_exploration_terminates(tmp_path) -> None:
     from ap_msgs_py import topics
 

@@ -19,7 +19,7 @@ import pytest
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 websockets = pytest.importorskip("websockets")
 
 REPO = Path(__file__).resolve().parents[1]

@@ -50,7 +50,9 @@ def test_target_raises_only_its_package_errors(name):
     run()
 
 
-@pytest.mark.parametrize("name", ["sim_glb", "bag", "checkpoint"])
+@pytest.mark.parametrize(
+    "name", ["sim_glb", "bag", pytest.param("checkpoint", marks=pytest.mark.slow)]  # torch: slow
+)
 def test_mutated_files_raise_only_package_errors(name):
     target, seed = ft.TARGETS[name], ft.SEEDS[name]()
     edit = st.tuples(st.integers(0, 2**30), st.integers(0, 3), st.integers(0, 255))
@@ -250,7 +252,7 @@ def test_regression_glb_face_index_out_of_range():
 
 
 def test_regression_bag_chunk_claiming_2pow40_bytes():
-    from launch_scripts.replay import BagReadError, bag_topics, read_bag
+    from launch_scripts.bag_reader import BagReadError, bag_topics, read_bag
 
     path = DATA / "bag" / "chunk_length_2pow40.mcap"
     for read in (bag_topics, lambda p: list(read_bag(p))):
@@ -262,7 +264,7 @@ def test_regression_bag_chunk_claiming_2pow40_bytes():
 def test_zstd_chunk_is_decompressed_only_to_its_declared_size():
     from backports import zstd
 
-    from launch_scripts.replay import MAX_CHUNK_BYTES, _zstd_decompress
+    from launch_scripts.mcap_check import MAX_CHUNK_BYTES, _zstd_decompress
 
     bomb = zstd.compress(bytes(4 * 2**20))  # 4 MiB of zeros in a few hundred bytes
     assert len(bomb) < 2000
@@ -404,7 +406,7 @@ def test_scene_and_bag_files_are_opened_read_only(tmp_path, monkeypatch):
     import io as _io
 
     from ap_sim.loaders import load_replica
-    from launch_scripts.replay import read_bag
+    from launch_scripts.bag_reader import read_bag
 
     modes = []
     real_open, real_io_open = builtins.open, _io.open

@@ -68,6 +68,7 @@ def new_scores():
     return scores(contrast_config())
 
 
+@pytest.mark.slow
 def test_doorway_into_unobserved_room_scores_above_a_view_just_flown(new_scores):
     # Measured (seeds 0-3, 5; bf16 and fp32): total 2.0-2.5 vs 0.6-0.9 nats (ratio 2.35-3.5),
     # occupancy 0.26-0.28 vs 0.003-0.008. The design before: ratio 1.7-2.9 (colour), and

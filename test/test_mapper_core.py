@@ -35,6 +35,7 @@ torch.set_num_threads(2)
 
 # ------------------------------------------------------------------ hash grid
 @pytest.mark.parametrize("cell,log2", [(0.3, 10), (0.05, 10)])  # dense and hashed levels
+@pytest.mark.slow
 def test_hashgrid_gradcheck(cell, log2):
     grid = HashGrid((0, 0, 0), (1, 1, 1), n_levels=2, n_features=2, log2_table=log2,
                     cell_size=cell).double()
@@ -87,6 +88,7 @@ def test_member_hash_designs_differ_and_stay_continuous(log2):
             assert (a - b).abs().max() < 60 * eps
 
 
+@pytest.mark.slow
 def test_hashgrid_is_trainable():
     grid = HashGrid((0, 0, 0), (1, 1, 1), n_levels=1, n_features=2, log2_table=12,
                     cell_size=0.25)

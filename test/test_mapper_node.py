@@ -9,7 +9,7 @@ import pytest
 
 from ap_mapper.synthetic import BoxRoom, intrinsics, look_pose, spin_poses
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 ROOM = BoxRoom()
 W, H = 32, 24

@@ -54,6 +54,7 @@ def trained():
     return trainer, held, gt, before, after
 
 
+@pytest.mark.slow
 def test_training_raises_psnr_on_held_back_view(trained):
     trainer, _, _, before, after = trained
     assert trainer.steps == STEPS
@@ -66,6 +67,7 @@ def test_training_raises_psnr_on_held_back_view(trained):
     assert after.rgb.shape == (1, H, W, 3) and after.rgb.dtype == np.uint8
 
 
+@pytest.mark.slow
 def test_grids_prune_and_free_space_follows_observations(trained):
     trainer, *_ = trained
     for grid in trainer.ensemble.grids:
@@ -79,6 +81,7 @@ def test_grids_prune_and_free_space_follows_observations(trained):
     assert (vox.state == OCCUPIED).sum() > 0
 
 
+@pytest.mark.slow
 def test_render_information_shapes(trained):
     trainer, held, *_ = trained
     poses = np.stack([held, look_pose([0.5, 0.5, 1.0], 1.0), look_pose([0, 0, 1.2], 2.0)])
@@ -89,6 +92,7 @@ def test_render_information_shapes(trained):
     assert info.maps.depth_marginal.shape == (3, 12, 16)
 
 
+@pytest.mark.slow
 def test_checkpoint_round_trip_gives_identical_renders(trained, tmp_path):
     trainer, held, gt, _, after = trained
     path = save_checkpoint(trainer, tmp_path / "ckpt.pt")
@@ -108,6 +112,7 @@ def test_checkpoint_round_trip_gives_identical_renders(trained, tmp_path):
         load_checkpoint(tmp_path / "missing.pt")
 
 
+@pytest.mark.slow
 def test_mesh_extraction(trained, tmp_path):
     from ap_mapper.mesh import extract_mesh, write_ply
 
@@ -122,6 +127,7 @@ def test_mesh_extraction(trained, tmp_path):
     assert len(loaded.faces) == len(mesh.faces)
 
 
+@pytest.mark.slow
 def test_checkpoint_of_format_1_loads_with_its_settings_or_is_refused(tmp_path):
     import dataclasses
     import warnings

@@ -132,6 +132,7 @@ def _setup(ros_ctx, **params):
     return planner, helper, executor
 
 
+@pytest.mark.slow
 def test_pi_planner_publishes_valid_trajectory_after_success(ros_ctx):
     from ap_msgs_py.runtime import spin_until
 
@@ -177,6 +178,7 @@ def test_render_round_splits_into_requests_of_views_per_request(ros_ctx):
     rec = planner.pi.history[0]
     truth = [7.0 * np.maximum(c.views[:, 0, 3] + 3.0, 0.0).mean() for c in rec.candidates]
     np.testing.assert_allclose(rec.totals, truth, rtol=1e-5)
+@pytest.mark.slow
 
 
 def test_missing_trajectory_status_times_out_and_plans_again(ros_ctx):
@@ -259,6 +261,7 @@ def test_frontier_mode_plans_from_depth_images(ros_ctx):
     assert 1.5 < np.linalg.norm(goal[:2] - START[:2]) < 2.6  # at the edge of the seen disc
     assert mapper.requests == []  # no rendering in the baselines
 
+@pytest.mark.slow
 
 def test_python_m_ap_planner_rejects_bad_parameter(ros_env, tmp_path):
     params = tmp_path / "p.yaml"
@@ -271,6 +274,7 @@ def test_python_m_ap_planner_rejects_bad_parameter(ros_env, tmp_path):
     )
     assert proc.returncode == 1 and "planner must be one of" in proc.stderr
 
+@pytest.mark.slow
 
 def test_python_m_ap_planner_exits_cleanly_on_sigint(ros_env):
     import signal
@@ -294,6 +298,7 @@ def test_python_m_ap_planner_exits_cleanly_on_sigint(ros_env):
         if proc.poll() is None:
             proc.kill()
 
+@pytest.mark.slow
 
 def test_first_iteration_waits_for_initial_steps_and_reports_timing(ros_ctx):
     from ap_msgs_py.runtime import spin_until

@@ -161,8 +161,12 @@ def test_families_differ_in_size_and_layout():
     assert len(rooms["ring"]) in (8, 9)
 
 
-@pytest.fixture(scope="module", params=[(f, s) for f in NEW_FAMILIES for s in (0, 1)],
-                ids=lambda p: f"{p[0]}:{p[1]}")
+# Office and ring scenes take seconds each (free space of a large plan): the slow tier; loft
+# keeps the checks in the fast one.
+@pytest.fixture(scope="module",
+                params=[pytest.param((f, s), id=f"{f}:{s}",
+                                     marks=[pytest.mark.slow] if f != "loft" else [])
+                        for f in NEW_FAMILIES for s in (0, 1)])
 def scene_and_space(request):
     family, seed = request.param
     scene = generate_scene(family, seed)
@@ -248,6 +252,7 @@ def test_floor_plan_errors():
         p2.add_room("e", "bedroom", (3.0, 0.0), (3.5, 2.0))
 
 
+@pytest.mark.slow
 def test_show_scene_draws_a_family(tmp_path):
     from ap_sim.show_scene import main
 

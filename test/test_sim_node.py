@@ -180,6 +180,7 @@ def test_bad_scene_fails_with_a_clear_error(ros_ctx, tmp_path):
         SimNode(context=context, parameter_overrides=parameters_from_dict({"width": 0}))
 
 
+@pytest.mark.slow
 def test_initial_spin_waits_for_the_named_subscriber(ros_ctx):
     import time
 

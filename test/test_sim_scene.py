@@ -65,6 +65,7 @@ def test_generated_apartment_meets_the_spec(seed):
     assert len(low) >= 15
 
 
+@pytest.mark.slow
 def test_doorway_widths_follow_the_config():
     cfg = ApartmentConfig(door_width_min=0.9, door_width_max=0.9)
     s = generate_apartment(2, cfg)
