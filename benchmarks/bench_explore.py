@@ -458,15 +458,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     t0 = time.monotonic()
     from launch_scripts.explore import load_profile
 
-    planner_params = load_profile(args.profile)["planner"]
-    sim_params = load_profile(args.profile)["sim"]
+    from ap_planner.config import PlannerConfig
+
+    profile = load_profile(args.profile)
+    planner_cfg = PlannerConfig.from_dict(profile["planner"])
+    sim_params = profile["sim"]
+    height = float(profile["common"].get("flight_height", planner_cfg.flight_height))
     clearance = float(sim_params.get("collision_radius", 0.12)) + float(
-        planner_params.get("dilation_radius", 0.25))
+        planner_cfg.grid.dilation_radius)
     if args.no_oracle and args.distance_budget is None:
         print("bench_explore: --no-oracle needs --distance-budget", file=sys.stderr)
         return 2
     oracle = {} if args.no_oracle else scene_oracles(
-        args.scenes, out, flight_height=float(planner_params.get("flight_height", 1.5)),
+        args.scenes, out, flight_height=height,
         clearance=min(clearance, 0.5),
     )
     budgets = {
@@ -517,13 +521,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     print("Per planner (mean ± std over scenes and seeds)\n\n" + summary_text + "\n")
     print("PI information, first vs last third of the iterations (nats; excess = best "
           "candidate minus best flown group)\n\n" + information_table(runs) + "\n")
-    pi_params = load_profile(args.rule_profile or args.profile)["planner"]
-    thresholds = sorted({float(pi_params.get("threshold", 0.15)), *args.replay_thresholds})
-    for patience in sorted({int(pi_params.get("patience", 5)), *args.replay_patience}):
+    rule = PlannerConfig.from_dict(
+        load_profile(args.rule_profile or args.profile)["planner"]).information
+    thresholds = sorted({float(rule.threshold), *args.replay_thresholds})
+    for patience in sorted({int(rule.patience), *args.replay_patience}):
         print(f"Termination rule replayed on the PI runs (patience {patience}; fired at: "
               "distance, objects found)\n\n"
               + rule_table(runs, thresholds, patience,
-                           float(pi_params.get("threshold_relative", 0.0))) + "\n")
+                           float(rule.threshold_relative)) + "\n")
     print("Wall time per planning iteration (mean)\n\n" + timing_table(runs) + "\n")
     print("Planner comparison (launch_scripts.compare)\n\n" + format_table(comparison) + "\n")
     (out / "bench.json").write_text(json.dumps({

@@ -78,9 +78,12 @@ NO_LABEL = -1
 
 
 def load_profile(path: Path = PROFILE) -> dict[str, dict[str, Any]]:
-    """The sim / mapper / planner sections of a launch profile."""
+    """The sim / mapper / planner sections of a launch profile (``common`` in each)."""
     data = yaml.safe_load(path.read_text()) or {}
-    return {k: dict(data.get(k) or {}) for k in ("sim", "mapper", "planner", "run")}
+    profile = {k: dict(data.get(k) or {}) for k in ("sim", "mapper", "planner", "run")}
+    for section in ("sim", "mapper", "planner"):  # common: set once, for every node
+        profile[section].update(data.get("common") or {})
+    return profile
 
 
 def mapper_config(profile: dict, scene, overrides: dict[str, Any]) -> MapperConfig:
@@ -587,7 +590,7 @@ def build_plan(scene, profile, args) -> dict:
     spawn = default_spawn(scene, height, float(sim["collision_radius"]) + 0.25)
     spin = plan_flight(spin_states(spawn, 0.0, float(sim["spin_duration_s"])), scene,
                        FlightConfig(camera_rate_hz=float(sim["camera_rate_hz"])))
-    spacing = float(planner["cruise_speed"]) / float(sim["camera_rate_hz"])
+    spacing = float(planner["timing"]["cruise_speed"]) / float(sim["camera_rate_hz"])
     route = room_route(scene, spawn, height, spacing)
     poses = route_poses(route, args.room_spin_frames, args.swing)
     n = args.frames_per_iteration

@@ -80,7 +80,8 @@ def main(argv: list[str] | None = None) -> int:  # noqa: PLR0915 - one linear sc
     frame_hz = args.frame_factor * float(sim.get("camera_rate_hz", 2.0)) * float(
         sim.get("time_scale", 1.0))
     render_hz = args.render_factor / args.iteration_s
-    n_views = int(plan.get("n_candidates", 10)) * int(plan.get("n_views", 8)) + 24
+    sampling = plan.get("sampling") or {}
+    n_views = int(sampling.get("n_candidates", 10)) * int(sampling.get("n_views", 8)) + 24
     n_views = min(n_views, int(profile["mapper"].get("max_views", 400)))
     scene = load_scene("0")
     w, h = int(sim.get("width", 160)), int(sim.get("height", 120))

@@ -11,7 +11,7 @@ import time
 import numpy as np
 
 from ap_msgs_py.occupancy import GridMap
-from ap_planner.config import PlannerConfig
+from ap_planner.config import PlannerConfig, SamplingConfig
 from ap_planner.information import ViewEntropies
 from ap_planner.minsnap import solve_min_snap
 from ap_planner.planner import PIPlanner
@@ -59,7 +59,7 @@ def _apartment() -> GridMap:
 
 def bench_iteration() -> None:
     grid = _apartment()
-    cfg = PlannerConfig(n_candidates=20, n_views=20, seed=0)
+    cfg = PlannerConfig(sampling=SamplingConfig(n_candidates=20, n_views=20), seed=0)
     start = np.array([-3.0, -2.0, 1.5])
 
     def fake(T):

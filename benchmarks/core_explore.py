@@ -54,7 +54,7 @@ import ap_planner.baselines as baselines_mod
 import ap_planner.planner as planner_mod
 from ap_msgs_py.occupancy import GridMap
 from ap_planner.baselines import BaselinePlanner, ObservedSlice
-from ap_planner.config import PlannerConfig
+from ap_planner.config import PlannerConfig, flatten_parameters
 from ap_planner.grid import PlanningGrid
 from ap_sim.camera import RaycastCamera, intrinsics_from_hfov
 from ap_sim.config import SimConfig
@@ -76,7 +76,10 @@ def load_profile(name: str) -> dict[str, dict[str, Any]]:
     """Sections sim / mapper / planner / run of a launch profile (name or YAML path)."""
     path = Path(name) if name.endswith((".yaml", ".yml")) else PROFILES / f"{name}.yaml"
     data = yaml.safe_load(path.read_text()) or {}
-    return {k: dict(data.get(k) or {}) for k in ("sim", "mapper", "planner", "run")}
+    profile = {k: dict(data.get(k) or {}) for k in ("sim", "mapper", "planner", "run")}
+    for section in ("sim", "mapper", "planner"):  # common: set once, for every node
+        profile[section].update(data.get("common") or {})
+    return profile
 
 
 def _fields(cls) -> set[str]:
@@ -301,7 +304,7 @@ def diagnose(
     gap_occ = _gap_to_mask(grid, p[:2], grid.occupied)
     surf_gap = _gap_to_mask(grid, q[:2], ~grid.free)
     check = _first_bad_sample(traj, grid)
-    in_band = abs(q[2] - cfg.flight_height) <= cfg.band
+    in_band = abs(q[2] - cfg.flight_height) <= cfg.baseline.band
     p_state = _cell_state(grid, p_rc)
     if exempt and p_state != "traversable":
         cause = "start-clearance exemption"
@@ -404,13 +407,13 @@ class CoreExplorer:
         self.scene = load_scene(spec, config=apartment) if spec.isdigit() else load_scene(spec)
         sim_kw = {k: v for k, v in prof["sim"].items() if k in _fields(SimConfig)}
         self.sim = SimConfig(**sim_kw)
-        plan_kw = {k: v for k, v in prof["planner"].items() if k in _fields(PlannerConfig)}
+        plan_kw = flatten_parameters(prof["planner"])
         plan_kw.update(planner=planner, seed=seed)
         if max_iterations is not None:
             plan_kw["max_iterations"] = max_iterations
         if margin_cells is not None:
-            plan_kw["margin_cells"] = margin_cells
-        self.cfg = PlannerConfig(**plan_kw)
+            plan_kw["grid.margin_cells"] = margin_cells
+        self.cfg = PlannerConfig.from_dict(plan_kw)
         self.flight = FlightConfig(
             camera_rate_hz=self.sim.camera_rate_hz,
             gimbal=self.sim.gimbal,
@@ -432,7 +435,7 @@ class CoreExplorer:
             self.scene, float(mapper.get("voxel_size", 0.2)),
             float(mapper.get("flight_height", self.cfg.flight_height)),
         )
-        self.observed = ObservedSlice.like(geometry, self.cfg.flight_height, self.cfg.baseline())
+        self.observed = ObservedSlice.like(geometry, self.cfg.flight_height, self.cfg.baseline)
         self.planner = BaselinePlanner(planner, self.observed, self.cfg)
         self.verbose = verbose
         self.result = RunResult(self.scene_name, planner, "")

@@ -91,11 +91,25 @@ class RunSettings:
         object.__setattr__(self, "snapshot_distances_m", snaps)
 
 
+SECTIONS = ("common", "sim", "mapper", "planner", "run")
+COMMON_KEYS = ("flight_height",)
+"""Keys of a profile's ``common:`` section: set once, passed to every node (sim, mapper and
+planner each keep their own parameter of that name, so that each also runs on its own)."""
+
+
 def load_profile(name: str) -> dict[str, dict[str, Any]]:
     """Read a profile by name (``tiny``, ``default``, ``paper``) or by YAML path.
 
     Returns:
-        Sections ``sim``, ``mapper``, ``planner`` (node parameters) and ``run``.
+        Sections ``common`` (``flight_height``, for every node), ``sim``, ``mapper``,
+        ``planner`` (node parameters; the planner's nested as in the file:
+        ``{"timing": {"cruise_speed": 0.5}}``) and ``run``.
+
+    Raises:
+        LaunchError: no such profile, bad YAML, an unknown section or ``common`` key, a
+            ``common`` key set in a node section as well, or a ``planner`` key that is not a
+            planner parameter (an old flat one, ``cruise_speed``, names its new place,
+            ``timing.cruise_speed``).
     """
     path = Path(name)
     if not path.suffix:
@@ -107,13 +121,50 @@ def load_profile(name: str) -> dict[str, dict[str, Any]]:
         data = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as err:
         raise LaunchError(f"profile {path} is not valid YAML: {err}") from err
-    unknown = set(data) - {"sim", "mapper", "planner", "run"}
+    unknown = set(data) - set(SECTIONS)
     if unknown:
         raise LaunchError(
             f"profile {path} has unknown sections {sorted(unknown)}; "
-            "expected sim, mapper, planner, run"
+            f"expected {', '.join(SECTIONS)}"
         )
-    return {k: dict(data.get(k) or {}) for k in ("sim", "mapper", "planner", "run")}
+    profile = {k: dict(data.get(k) or {}) for k in SECTIONS}
+    unknown = set(profile["common"]) - set(COMMON_KEYS)
+    if unknown:
+        raise LaunchError(
+            f"profile {path}: section common has unknown keys {sorted(unknown)}; "
+            f"expected {', '.join(COMMON_KEYS)}"
+        )
+    for key in COMMON_KEYS:
+        for section in ("sim", "mapper", "planner"):
+            if key in profile[section]:
+                raise LaunchError(
+                    f"profile {path}: {section}.{key} is set once for every node, as "
+                    f"common.{key}; remove it from section {section}"
+                )
+    _check_planner_section(path, profile["planner"])
+    return profile
+
+
+def _check_planner_section(path: Path, section: dict[str, Any]) -> None:
+    """Refuse a ``planner`` key that is not a PlannerConfig parameter, or a bad value.
+
+    Keys are nested or dotted; an old flat one (``cruise_speed``) is named with its new place.
+    """
+    from ap_planner.config import PlannerConfig, flatten_parameters, renamed_parameters
+    from ap_planner.errors import PlannerError
+
+    moved = renamed_parameters(PlannerConfig)
+    old = [k for k in flatten_parameters(section) if k in moved]
+    if old:
+        where = ", ".join(f"planner.{k} is now planner.{moved[k]}" for k in old)
+        raise LaunchError(
+            f"profile {path}: {where} (the planner's parameters are nested: "
+            f"planner: {{{moved[old[0]].split('.')[0]}: {{{old[0]}: ...}}}})"
+        )
+    try:
+        PlannerConfig.from_dict(section)
+    except PlannerError as err:
+        raise LaunchError(f"profile {path}: section planner: {err}") from err
 
 
 def node_parameters(
@@ -126,23 +177,36 @@ def node_parameters(
     seed: int,
     run_dir: Path,
 ) -> dict[str, dict[str, Any]]:
-    """Parameters for each node: the profile's, plus what this run fixes (scene, seed, ...)."""
+    """Parameters for each node: the profile's, plus what this run fixes (scene, seed, ...).
+
+    Every value is one ROS parameter: the planner's nested section becomes dotted names
+    (``timing.cruise_speed``), and ``common`` (``flight_height``) goes to all three nodes.
+    """
+    from ap_planner.config import flatten_parameters
+
     lo, hi = ([float(v) for v in b] for b in bounds)
-    sim = {**profile["sim"], "scene": str(scene_spec)}
+    common = dict(profile.get("common") or {})
+    sim = {**profile["sim"], **common, "scene": str(scene_spec)}
     mapper = {
         **profile["mapper"],
+        **common,
         "bounds_min": lo,
         "bounds_max": hi,
         "num_classes": int(n_classes),
         "checkpoint_path": str(run_dir / "checkpoint.pt"),
         "seed": int(seed),
     }
-    plan = {**profile["planner"], "planner": planner, "seed": int(seed)}
+    plan = {
+        **flatten_parameters(profile["planner"]), **common, "planner": planner, "seed": int(seed)
+    }
     return {"ap_sim": sim, "ap_mapper": mapper, "ap_planner": plan}
 
 
 def write_params_file(path: Path, params: dict[str, dict[str, Any]]) -> Path:
-    """Write ``--params-file`` YAML: ``{node: {ros__parameters: {...}}}``."""
+    """Write ``--params-file`` YAML: ``{node: {ros__parameters: {...}}}``.
+
+    Dotted names stay as they are (``timing.cruise_speed: 0.5``), which ROS reads as such.
+    """
     path.write_text(
         yaml.safe_dump({n: {"ros__parameters": p} for n, p in params.items()}, sort_keys=True)
     )

@@ -21,17 +21,18 @@ REPO = Path(__file__).resolve().parents[1]
 def test_every_shipped_profile_loads_with_all_sections() -> None:
     for name in ("tiny", "default", "paper"):
         profile = explore.load_profile(name)
-        assert set(profile) == {"sim", "mapper", "planner", "run"}
+        assert set(profile) == {"common", "sim", "mapper", "planner", "run"}
         explore.RunSettings(**profile["run"])
 
 
 def test_paper_profile_has_the_papers_values() -> None:
     p = explore.load_profile("paper")
-    assert p["planner"]["n_candidates"] == 20 and p["planner"]["n_views"] == 20
-    assert p["planner"]["cruise_speed"] == 0.5 and p["planner"]["flight_height"] == 1.5
+    sampling, info = p["planner"]["sampling"], p["planner"]["information"]
+    assert sampling["n_candidates"] == 20 and sampling["n_views"] == 20
+    assert p["planner"]["timing"]["cruise_speed"] == 0.5 and p["common"]["flight_height"] == 1.5
     assert p["mapper"]["voxel_size"] == 0.2
-    assert (p["planner"]["w_rgb"], p["planner"]["w_depth"]) == (1.0, 1.0)
-    assert (p["planner"]["w_semantic"], p["planner"]["w_occupancy"]) == (3.0, 2.0)
+    assert (info["w_rgb"], info["w_depth"]) == (1.0, 1.0)
+    assert (info["w_semantic"], info["w_occupancy"]) == (3.0, 2.0)
 
 
 def test_unknown_profile_and_sections_are_clear_errors(tmp_path) -> None:
@@ -66,9 +67,52 @@ def test_node_parameters_fix_scene_bounds_seed_and_planner(tmp_path) -> None:
     assert params["ap_mapper"]["bounds_min"] == [-1.0, -2.0, 0.0]
     assert params["ap_mapper"]["num_classes"] == 17
     assert params["ap_planner"]["planner"] == "frontier" and params["ap_planner"]["seed"] == 9
+    # The planner's nested section as dotted ROS parameters; common.flight_height to all.
+    assert params["ap_planner"]["timing.cruise_speed"] == 1.0
+    assert params["ap_planner"]["sampling.n_candidates"] == 3
+    assert not any(isinstance(v, dict) for v in params["ap_planner"].values())
+    assert {params[n]["flight_height"] for n in explore.NODES} == {1.5}
     path = explore.write_params_file(tmp_path / "p.yaml", params)
     data = yaml.safe_load(path.read_text())
     assert data["ap_mapper"]["ros__parameters"]["checkpoint_path"].endswith("checkpoint.pt")
+    assert data["ap_planner"]["ros__parameters"]["grid.dilation_radius"] == 0.25
+
+
+def test_profile_flight_height_is_set_once_for_every_node(tmp_path) -> None:
+    kw = {"scene_spec": "0", "bounds": ((0, 0, 0), (1, 1, 1)), "n_classes": 3,
+          "planner": "pi", "seed": 0, "run_dir": tmp_path}
+    prof = tmp_path / "high.yaml"
+    prof.write_text("common: {flight_height: 1.2}\nplanner: {timing: {cruise_speed: 0.7}}\n")
+    params = explore.node_parameters(explore.load_profile(str(prof)), **kw)
+    assert {params[n]["flight_height"] for n in explore.NODES} == {1.2}
+    assert params["ap_planner"]["timing.cruise_speed"] == 0.7
+    for section in ("sim", "mapper", "planner"):
+        twice = tmp_path / f"twice_{section}.yaml"
+        twice.write_text(f"common: {{flight_height: 1.2}}\n{section}: {{flight_height: 1.5}}\n")
+        once = f"{section}.flight_height is set once .* as common.flight_height"
+        with pytest.raises(explore.LaunchError, match=once):
+            explore.load_profile(str(twice))
+    odd = tmp_path / "odd.yaml"
+    odd.write_text("common: {height: 1.2}\n")
+    with pytest.raises(explore.LaunchError, match="section common has unknown keys"):
+        explore.load_profile(str(odd))
+
+
+def test_old_flat_planner_key_names_its_nested_place(tmp_path) -> None:
+    old = tmp_path / "old.yaml"
+    old.write_text("planner: {cruise_speed: 0.5, n_candidates: 4, seed: 1}\n")
+    with pytest.raises(explore.LaunchError) as err:
+        explore.load_profile(str(old))
+    assert "planner.cruise_speed is now planner.timing.cruise_speed" in str(err.value)
+    assert "planner.n_candidates is now planner.sampling.n_candidates" in str(err.value)
+    typo = tmp_path / "typo.yaml"
+    typo.write_text("planner: {timing: {cruise_sped: 0.5}}\n")
+    with pytest.raises(explore.LaunchError, match="unknown PlannerConfig parameter"):
+        explore.load_profile(str(typo))
+    bad = tmp_path / "bad_value.yaml"
+    bad.write_text("planner: {timing: {cruise_speed: -1.0}}\n")
+    with pytest.raises(explore.LaunchError, match="TimingConfig.cruise_speed must be"):
+        explore.load_profile(str(bad))
 
 
 def _children(pid: int) -> dict[int, str]:
@@ -125,6 +169,7 @@ def _wait_children(proc: subprocess.Popen[str], n: int, timeout_s: float) -> dic
 
 
 @pytest.mark.ros
+@pytest.mark.slow
 def test_killing_a_node_stops_the_launcher_with_its_name(tmp_path) -> None:
     proc = _launch(tmp_path)
     try:
@@ -143,6 +188,7 @@ def test_killing_a_node_stops_the_launcher_with_its_name(tmp_path) -> None:
 
 
 @pytest.mark.ros
+@pytest.mark.slow
 def test_ctrl_c_leaves_no_child_behind(tmp_path) -> None:
     proc = _launch(tmp_path)
     try:
@@ -162,6 +208,7 @@ def test_ctrl_c_leaves_no_child_behind(tmp_path) -> None:
 
 
 @pytest.mark.ros
+@pytest.mark.slow
 def test_tiny_exploration_end_to_end_and_bag_replays_into_a_fresh_mapper(tmp_path) -> None:
     run = tmp_path / "run"
     domain = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
@@ -169,7 +216,6 @@ def test_tiny_exploration_end_to_end_and_bag_replays_into_a_fresh_mapper(tmp_pat
         ["--profile", "tiny", "--single-process", "--out", str(run), "--quiet",
          "--domain-id", str(domain), "--snapshot-at", "1000", "0.3"]
     )
-@pytest.mark.slow
     assert code == 0
     for name in ("params.yaml", "metrics.json", "iterations.csv", "checkpoint.pt"):
         assert (run / name).is_file(), name
@@ -188,7 +234,6 @@ def test_tiny_exploration_end_to_end_and_bag_replays_into_a_fresh_mapper(tmp_pat
     assert (run / "checkpoint_at_0.3m.pt").is_file()
     assert near["train_steps"] > 0 and near["psnr_db"] > 0.0
     assert far["target_m"] == 1000.0 and far["reached"] is False
-@pytest.mark.slow
     assert far["psnr_db"] == metrics["reconstruction"]["psnr_db"]
     rows = (run / "iterations.csv").read_text().strip().splitlines()
     assert len(rows) >= 2  # header + at least one iteration
@@ -208,7 +253,6 @@ def _replay_into_fresh_mapper(bag: Path, run: Path) -> None:
     from ap_msgs_py.geometry import matrices_to_pose_array
     from ap_msgs_py.runtime import parameters_from_dict, spin_until
     from launch_scripts.replay import replay
-@pytest.mark.slow
 
     params = yaml.safe_load((run / "params.yaml").read_text())["ap_mapper"]["ros__parameters"]
     params = {**params, "checkpoint_path": "", "resume": False}

@@ -11,7 +11,13 @@ from ap_planner.baselines import (
     frontier_clusters,
     frontier_mask,
 )
-from ap_planner.config import BaselineConfig, PlannerConfig
+from ap_planner.config import (
+    BaselineConfig,
+    GridConfig,
+    InformationConfig,
+    PlannerConfig,
+    SamplingConfig,
+)
 from ap_planner.planner import camera_poses
 
 U, F, O = -1, 0, 100
@@ -94,7 +100,7 @@ def _box_observed(n=30, res=0.2):
 
 def test_frontier_planner_goes_to_closest_unvisited_frontier():
     og = _box_observed()
-    cfg = PlannerConfig(planner="frontier", n_views=6, seed=0)
+    cfg = PlannerConfig(planner="frontier", seed=0, sampling=SamplingConfig(n_views=6))
     planner = BaselinePlanner("frontier", og, cfg)
     start = np.array([-2.0, 0.0, 1.5])
     rec = planner.plan(start, 0.0)
@@ -113,7 +119,11 @@ def test_frontier_planner_spins_and_terminates_without_frontiers():
     og = ObservedSlice((10, 10), 0.2, [0.0, 0.0], 1.5)
     og.passes[1:-1, 1:-1] = 1
     og.hits[0, :] = og.hits[-1, :] = og.hits[:, 0] = og.hits[:, -1] = 1
-    cfg = PlannerConfig(planner="frontier", n_views=4, patience=2)
+    cfg = PlannerConfig(
+        planner="frontier",
+        sampling=SamplingConfig(n_views=4),
+        information=InformationConfig(patience=2),
+    )
     planner = BaselinePlanner("frontier", og, cfg)
     recs = [planner.plan(np.array([1.0, 1.0, 1.5]), 0.0) for _ in range(2)]
     assert all(r.spin_only and "frontier" in r.warning for r in recs)
@@ -125,7 +135,13 @@ def test_frequency_planner_prefers_rarely_seen_cells():
     og.passes[:, :] = 1
     og.seen[:, :] = 10
     og.seen[1, 6] = 0  # one rarely seen cell
-    cfg = PlannerConfig(planner="frequency", n_views=3, beta=2.0, dilation_cells=0, seed=5)
+    cfg = PlannerConfig(
+        planner="frequency",
+        seed=5,
+        sampling=SamplingConfig(n_views=3),
+        baseline=BaselineConfig(beta=2.0),
+        grid=GridConfig(dilation_cells=0),
+    )
     planner = BaselinePlanner("frequency", og, cfg)
     goals = [planner.plan(np.array([0.3, 0.3, 1.5]), 0.0).chosen_candidate.goal for _ in range(6)]
     hits = sum(np.allclose(g[:2], [1.625, 0.375]) for g in goals)
@@ -133,7 +149,14 @@ def test_frequency_planner_prefers_rarely_seen_cells():
     assert hits == 6
     # With beta = 0 the draw is uniform: goals spread over many cells.
     planner0 = BaselinePlanner(
-        "frequency", og, PlannerConfig(planner="frequency", beta=0.0, n_views=3, dilation_cells=0)
+        "frequency",
+        og,
+        PlannerConfig(
+            planner="frequency",
+            baseline=BaselineConfig(beta=0.0),
+            sampling=SamplingConfig(n_views=3),
+            grid=GridConfig(dilation_cells=0),
+        ),
     )
     spread = {
         tuple(np.round(planner0.plan(np.array([0.3, 0.3, 1.5]), 0.0).chosen_candidate.goal[:2], 3))
@@ -157,7 +180,13 @@ def test_frequency_order_survives_underflowing_probabilities():
     og.passes[:, :] = 1
     og.seen[:, :] = 5000  # exp(-beta * 5000) underflows to 0 for all but one cell
     og.seen[1, 6] = 0
-    cfg = PlannerConfig(planner="frequency", n_views=3, beta=1.0, dilation_cells=0, seed=5)
+    cfg = PlannerConfig(
+        planner="frequency",
+        seed=5,
+        sampling=SamplingConfig(n_views=3),
+        baseline=BaselineConfig(beta=1.0),
+        grid=GridConfig(dilation_cells=0),
+    )
     planner = BaselinePlanner("frequency", og, cfg)
     rec = planner.plan(np.array([0.3, 0.3, 1.5]), 0.0)  # rng.choice(p=...) raised ValueError
     assert np.allclose(rec.chosen_candidate.goal[:2], [1.625, 0.375])

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from ap_msgs_py.occupancy import GridMap
-from ap_planner.config import GridConfig
+from ap_planner.config import GridConfig, PlannerConfig
 from ap_planner.errors import PlannerError
 from ap_planner.grid import build_planning_grid, plan_path, shortest_paths, supercover_cells
 
@@ -136,7 +136,6 @@ def test_start_outside_or_far_from_free_space_raises():
 
 def test_candidate_trajectories_stay_in_traversable_cells_through_a_doorway():
     """An L-shaped route through a narrow door: the min-snap curve must not cut the corner."""
-    from ap_planner.config import PlannerConfig
     from ap_planner.grid import build_planning_grid
     from ap_planner.grid import shortest_paths as dijkstra_paths
     from ap_planner.planner import TrajectoryBuilder, candidate_to_goal, first_untraversable
@@ -145,11 +144,11 @@ def test_candidate_trajectories_stay_in_traversable_cells_through_a_doorway():
     data = np.zeros((30, 30), np.int8)
     data[15, :] = 100  # a wall along y = 3 m ...
     data[15, 6:11] = 0  # ... with a 1 m door at x = 1.2..2.2 m
-    grid = build_planning_grid(_grid(data, res), PlannerConfig(dilation_radius=0.3).grid())
+    grid = build_planning_grid(_grid(data, res), GridConfig(dilation_radius=0.3))
     start = np.array([0.5, 1.0, 1.5])
     paths = dijkstra_paths(grid, start[:2], snap_radius=0.6)
     cfg = PlannerConfig()
-    builder = TrajectoryBuilder(cfg.timing(), cfg.yaw())
+    builder = TrajectoryBuilder(cfg.timing, cfg.yaw)
     goal = (25, 27)  # far side, to the right: the route turns at the door
     cand = candidate_to_goal(builder, grid, paths, start, 0.0, goal, 1.5, 6)
     assert first_untraversable(cand.trajectory, grid, start[:2], 0.0) is None

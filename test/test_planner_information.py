@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from ap_msgs_py.occupancy import GridMap
-from ap_planner.config import InformationConfig, PlannerConfig
+from ap_planner.config import GridConfig, InformationConfig, PlannerConfig, SamplingConfig
 from ap_planner.errors import PlannerError
 from ap_planner.information import (
     MODALITIES,
@@ -19,6 +19,13 @@ from ap_planner.information import (
 from ap_planner.planner import PIPlanner, camera_poses
 
 SIGMA2 = 0.01
+
+
+def _replace(cfg, **parts):
+    """``cfg`` with fields of its nested configs replaced: ``_replace(cfg, information={...})``."""
+    return dataclasses.replace(
+        cfg, **{k: dataclasses.replace(getattr(cfg, k), **v) for k, v in parts.items()}
+    )
 
 
 def _room(n=30, res=0.2):
@@ -86,8 +93,11 @@ def test_from_render_info_structured_array():
 
 
 def test_planner_prefers_views_into_disagreement():
-    cfg = PlannerConfig(n_candidates=8, n_views=10, seed=3, distance_discount=0.0,
-                        distance_cost=0.0)
+    cfg = PlannerConfig(
+        seed=3,
+        sampling=SamplingConfig(n_candidates=8, n_views=10),
+        information=InformationConfig(distance_discount=0.0, distance_cost=0.0),
+    )
     planner = PIPlanner(cfg)
     fake = FakeEnsemble(spread=2.0)
     rec = planner.plan(_room(), np.array([-1.5, 0.0, 1.5]), 0.0, fake)
@@ -107,7 +117,7 @@ def test_planner_prefers_views_into_disagreement():
 
 
 def test_views_follow_trajectory_and_include_goal_spin():
-    planner = PIPlanner(PlannerConfig(n_candidates=3, n_views=20, seed=1))
+    planner = PIPlanner(PlannerConfig(seed=1, sampling=SamplingConfig(n_candidates=3, n_views=20)))
     proposal = planner.propose(_room(), np.array([0.0, 0.0, 1.5]), 0.5)
     for c in proposal.candidates:
         assert c.views.shape == (20, 4, 4)
@@ -134,7 +144,7 @@ def test_termination_after_exactly_five_low_iterations():
     fired = [term.update(v) for v in seq]
     assert fired == [False] * 9 + [True]
     assert term.low_count == 5
-    planner = PIPlanner(PlannerConfig(n_candidates=3, n_views=4, seed=0))
+    planner = PIPlanner(PlannerConfig(seed=0, sampling=SamplingConfig(n_candidates=3, n_views=4)))
     fake = FakeEnsemble(spread=0.0)
     states = []
     for _ in range(6):
@@ -144,7 +154,7 @@ def test_termination_after_exactly_five_low_iterations():
 
 
 def test_fallback_uses_best_scored_or_random():
-    planner = PIPlanner(PlannerConfig(n_candidates=4, n_views=5, seed=2))
+    planner = PIPlanner(PlannerConfig(seed=2, sampling=SamplingConfig(n_candidates=4, n_views=5)))
     proposal = planner.propose(_room(), np.array([0.0, 0.0, 1.5]), 0.0)
     fake = FakeEnsemble(spread=2.0)
     partial = [fake(c.views) for c in proposal.candidates[:2]]
@@ -161,7 +171,11 @@ def test_no_free_reachable_goal_spins_in_place():
     data = np.full((10, 10), -1, dtype=np.int8)
     data[5, 5] = 0
     grid = GridMap(data, 0.2, np.array([0.0, 0.0, 1.5]))
-    planner = PIPlanner(PlannerConfig(n_candidates=4, n_views=6, dilation_cells=0))
+    planner = PIPlanner(
+        PlannerConfig(
+            sampling=SamplingConfig(n_candidates=4, n_views=6), grid=GridConfig(dilation_cells=0)
+        )
+    )
     start = np.array([1.1, 1.1, 1.4])
     proposal = planner.propose(grid, start, 0.0)
     assert proposal.spin_only and "spinning in place" in proposal.warning
@@ -186,7 +200,13 @@ class FloorEnsemble(FakeEnsemble):
 
 
 def test_reference_views_come_from_flown_trajectories():
-    planner = PIPlanner(PlannerConfig(n_candidates=3, n_views=4, reference_views=6, seed=0))
+    planner = PIPlanner(
+        PlannerConfig(
+            seed=0,
+            sampling=SamplingConfig(n_candidates=3, n_views=4),
+            information=InformationConfig(reference_views=6),
+        )
+    )
     first = planner.propose(_room(), np.array([0.0, 0.0, 1.5]), 0.0)
     assert first.reference.shape == (0, 4, 4)  # nothing flown yet
     rec = planner.plan(_room(), np.array([0.0, 0.0, 1.5]), 0.0, FloorEnsemble(0.0, 0.1))
@@ -202,9 +222,13 @@ def test_reference_views_come_from_flown_trajectories():
 
 def test_termination_tests_excess_over_flown_views():
     # A floor of disagreement everywhere: the raw best never falls below the threshold...
-    cfg = PlannerConfig(n_candidates=3, n_views=4, threshold=0.15, seed=0)
-    raw = PIPlanner(dataclasses.replace(cfg, reference_views=0))
-    calibrated = PIPlanner(dataclasses.replace(cfg, reference_views=4))
+    cfg = PlannerConfig(
+        seed=0,
+        sampling=SamplingConfig(n_candidates=3, n_views=4),
+        information=InformationConfig(threshold=0.15),
+    )
+    raw = PIPlanner(_replace(cfg, information={"reference_views": 0}))
+    calibrated = PIPlanner(_replace(cfg, information={"reference_views": 4}))
     floor = FloorEnsemble(spread=0.0, floor=0.2)  # 0.2 nats per modality: total 1.4
     start = np.array([0.0, 0.0, 1.5])
     for _ in range(6):
@@ -216,7 +240,9 @@ def test_termination_tests_excess_over_flown_views():
     assert r_cal.reference_pi == pytest.approx(1.4) and r_cal.terminated
     assert [h.terminated for h in calibrated.history] == [False] * 5 + [True]
     # A region the members disagree on until it is flown through keeps the excess high.
-    explore = PIPlanner(dataclasses.replace(cfg, reference_views=4, n_candidates=8))
+    explore = PIPlanner(
+        _replace(cfg, information={"reference_views": 4}, sampling={"n_candidates": 8})
+    )
     fake = LearningEnsemble(spread=2.0, floor=0.2, planner=explore)
     for _ in range(6):
         rec = explore.plan(_room(), np.array([-1.5, 0.0, 1.5]), 0.0, fake)
@@ -238,8 +264,9 @@ class LearningEnsemble(FloorEnsemble):
         if not self.planner.flown_views:
             return ent
         flown = np.concatenate(self.planner.flown_views)
-        seen = np.array([np.abs(flown - t).reshape(len(flown), -1).max(axis=1).min() < 1e-9
-                         for t in T])
+        seen = np.array(
+            [np.abs(flown - t).reshape(len(flown), -1).max(axis=1).min() < 1e-9 for t in T]
+        )
         floor_only = FloorEnsemble(0.0, self.floor)(T)
         marg = np.where(seen[:, None], floor_only.marginal, ent.marginal)
         return ViewEntropies(marg, ent.conditional)
@@ -247,8 +274,11 @@ class LearningEnsemble(FloorEnsemble):
 
 def test_distance_discount_trades_information_for_metres():
     start = np.array([-2.0, 0.0, 1.5])
-    cfg = PlannerConfig(n_candidates=6, n_views=5, seed=2, reference_views=0,
-                        distance_discount=0.0, distance_cost=0.0)
+    cfg = PlannerConfig(
+        seed=2,
+        sampling=SamplingConfig(n_candidates=6, n_views=5),
+        information=InformationConfig(reference_views=0, distance_discount=0.0, distance_cost=0.0),
+    )
     plain = PIPlanner(cfg)
     proposal = plain.propose(_room(), start, 0.0)
     lengths = np.array([c.length for c in proposal.candidates])
@@ -259,12 +289,12 @@ def test_distance_discount_trades_information_for_metres():
     flat = ViewEntropies(np.full((n, 4), 2.0), np.full((n, 4), 1.0))
     rec = plain.choose(proposal, flat)
     np.testing.assert_allclose(rec.totals, 7.0)
-    discounting = PIPlanner(dataclasses.replace(cfg, distance_discount=0.2))
+    discounting = PIPlanner(_replace(cfg, information={"distance_discount": 0.2}))
     rec2 = discounting.choose(proposal, flat)
     assert rec2.chosen == int(np.argmin(lengths))
     np.testing.assert_allclose(rec2.totals, 7.0 * np.exp(-0.2 * lengths))
     assert rec2.best_pi == pytest.approx(7.0)  # termination sees the undiscounted best
-    costing = PIPlanner(dataclasses.replace(cfg, distance_cost=0.1))
+    costing = PIPlanner(_replace(cfg, information={"distance_cost": 0.1}))
     rec3 = costing.choose(proposal, flat)
     assert rec3.chosen == int(np.argmin(lengths))
     np.testing.assert_allclose(rec3.totals, 7.0 - 0.1 * lengths)
@@ -275,8 +305,11 @@ def test_distance_cost_ignores_a_floor_of_disagreement_a_discount_does_not():
     # of model mismatch (the same for every candidate). The additive cost picks the far one
     # whatever the floor; the multiplicative discount picks it only while the floor is small.
     start = np.array([-2.0, 0.0, 1.5])
-    cfg = PlannerConfig(n_candidates=6, n_views=5, seed=2, reference_views=0,
-                        distance_discount=0.0, distance_cost=0.0)
+    cfg = PlannerConfig(
+        seed=2,
+        sampling=SamplingConfig(n_candidates=6, n_views=5),
+        information=InformationConfig(reference_views=0, distance_discount=0.0, distance_cost=0.0),
+    )
     proposal = PIPlanner(cfg).propose(_room(), start, 0.0)
     lengths = np.array([c.length for c in proposal.candidates])
     far = int(np.argmax(lengths))
@@ -292,8 +325,8 @@ def test_distance_cost_ignores_a_floor_of_disagreement_a_discount_does_not():
         info = (floor / 7.0 + gain).reshape(n * 5, 4)
         return ViewEntropies(1.0 + info, np.ones((n * 5, 4)))
 
-    costing = PIPlanner(dataclasses.replace(cfg, distance_cost=0.1))
-    discounting = PIPlanner(dataclasses.replace(cfg, distance_discount=0.1))
+    costing = PIPlanner(_replace(cfg, information={"distance_cost": 0.1}))
+    discounting = PIPlanner(_replace(cfg, information={"distance_discount": 0.1}))
     chosen_cost = [costing.choose(proposal, ents(f)).chosen for f in (0.0, big)]
     chosen_disc = [discounting.choose(proposal, ents(f)).chosen for f in (0.0, big)]
     assert chosen_cost == [far, far]
@@ -308,8 +341,16 @@ def test_mixed_goals_reach_for_unknown_space_and_avoid_earlier_goals():
     start = np.array([-2.0, 0.0, 1.5])
     near_unknown = []
     for mode in ("uniform", "mixed"):
-        cfg = PlannerConfig(n_candidates=8, n_views=3, seed=4, goal_sampling=mode,
-                            boundary_fraction=0.5, boundary_distance=0.6)
+        cfg = PlannerConfig(
+            seed=4,
+            sampling=SamplingConfig(
+                n_candidates=8,
+                n_views=3,
+                goal_sampling=mode,
+                boundary_fraction=0.5,
+                boundary_distance=0.6,
+            ),
+        )
         prop = PIPlanner(cfg).propose(grid, start, 0.0)
         x = np.array([c.goal[0] for c in prop.candidates])
         near_unknown.append(int(np.sum(x >= 0.4)))
@@ -317,8 +358,12 @@ def test_mixed_goals_reach_for_unknown_space_and_avoid_earlier_goals():
     # half the mixed sample is drawn there, a sixth of the uniform one on average.
     assert near_unknown[1] >= 4 and near_unknown[1] > near_unknown[0]
     # Earlier goals are not drawn again while others are left.
-    cfg = PlannerConfig(n_candidates=4, n_views=3, seed=0, goal_sampling="mixed",
-                        revisit_radius=1.0)
+    cfg = PlannerConfig(
+        seed=0,
+        sampling=SamplingConfig(
+            n_candidates=4, n_views=3, goal_sampling="mixed", revisit_radius=1.0
+        ),
+    )
     planner = PIPlanner(cfg)
     planner.chosen_goals = [np.array([0.0, 0.0, 1.5])]
     for _ in range(5):
@@ -326,7 +371,7 @@ def test_mixed_goals_reach_for_unknown_space_and_avoid_earlier_goals():
         for c in prop.candidates:
             assert np.linalg.norm(c.goal[:2]) > 1.0
     with pytest.raises(PlannerError, match="goal_sampling"):
-        PlannerConfig(goal_sampling="frontier")
+        PlannerConfig(sampling=SamplingConfig(goal_sampling="frontier"))
 
 
 def test_relative_termination_follows_the_runs_own_scale():
@@ -360,8 +405,12 @@ def test_reference_groups_cancel_the_best_of_n_bias():
     # No view is better than a flown one, but the best of 10 candidates of 4 noisy views
     # beats the mean of the flown views by the order statistic; against the best of 10
     # flown groups of 4 it does not.
-    cfg = PlannerConfig(n_candidates=10, n_views=4, threshold=0.0, seed=3)
-    grouped = PIPlanner(dataclasses.replace(cfg, reference_views=40))
+    cfg = PlannerConfig(
+        seed=3,
+        sampling=SamplingConfig(n_candidates=10, n_views=4),
+        information=InformationConfig(threshold=0.0),
+    )
+    grouped = PIPlanner(_replace(cfg, information={"reference_views": 40}))
     start = np.array([0.0, 0.0, 1.5])
     ens = NoisyFloorEnsemble(floor=0.3, noise=0.1)
     excess, versus_mean = [], []
@@ -406,8 +455,11 @@ def test_excess_aggregation_keeps_one_view_into_unknown_space():
 
 
 def test_planner_with_excess_aggregation_scores_against_the_flown_median():
-    cfg = PlannerConfig(n_candidates=3, n_views=4, reference_views=8, aggregate="excess",
-                        seed=0, distance_cost=0.0)
+    cfg = PlannerConfig(
+        seed=0,
+        sampling=SamplingConfig(n_candidates=3, n_views=4),
+        information=InformationConfig(reference_views=8, aggregate="excess", distance_cost=0.0),
+    )
     planner = PIPlanner(cfg)
     start = np.array([0.0, 0.0, 1.5])
     floor = FloorEnsemble(spread=0.0, floor=0.2)  # 1.4 nats on every view, nothing else

@@ -11,7 +11,7 @@ import pytest
 import scipy.linalg
 import scipy.sparse as sp
 
-from ap_planner.config import MinSnapConfig, QuadrotorParams, TimingConfig
+from ap_planner.config import MinSnapConfig, PlannerConfig, QuadrotorParams, TimingConfig
 from ap_planner.errors import PlannerError
 from ap_planner.flatness import check_feasibility, flat_to_attitude
 from ap_planner.minsnap import (
@@ -405,11 +405,10 @@ def test_sampled_states_at_rate():
 
 
 def test_short_paths_are_stretched_so_the_turn_fits_instead_of_slowing_everything():
-    from ap_planner.config import PlannerConfig
     from ap_planner.planner import TrajectoryBuilder
 
-    cfg = PlannerConfig(yaw_rate=1.0, yaw_acceleration=1.0)
-    builder = TrajectoryBuilder(cfg.timing(), cfg.yaw())
+    cfg = PlannerConfig(timing=TimingConfig(yaw_rate=1.0, yaw_acceleration=1.0))
+    builder = TrajectoryBuilder(cfg.timing, cfg.yaw)
     short = builder.build(np.array([[0.0, 0.0, 1.5], [0.2, 0.0, 1.5]]), 0.0)
     # Path >= 1.5 * 2 pi / 1 rad/s, goal spin ~ 2 pi at 1 rad/s: well under a minute in all.
     assert 9.0 <= short.path_duration <= 20.0

@@ -123,7 +123,7 @@ def _setup(ros_ctx, **params):
     from ap_planner.node import PlannerNode
 
     context, executor = ros_ctx
-    base = {"n_candidates": 3, "n_views": 4, "tick_period_s": 0.05, "seed": 1}
+    base = {"sampling.n_candidates": 3, "sampling.n_views": 4, "tick_period_s": 0.05, "seed": 1}
     base.update(params)
     planner = PlannerNode(context=context, parameter_overrides=parameters_from_dict(base))
     helper = Node("fakes", context=context)
@@ -136,9 +136,8 @@ def _setup(ros_ctx, **params):
 def test_pi_planner_publishes_valid_trajectory_after_success(ros_ctx):
     from ap_msgs_py.runtime import spin_until
 
-    planner, helper, ex = _setup(
-        ros_ctx, wait_train_steps=50, distance_discount=0.0, distance_cost=0.0
-    )
+    no_cost = {"information.distance_discount": 0.0, "information.distance_cost": 0.0}
+    planner, helper, ex = _setup(ros_ctx, wait_train_steps=50, **no_cost)
     sim = FakeSim(helper)
     mapper = FakeMapper(helper)
     mapper.steps = 10  # not trained enough yet: the planner must wait
@@ -168,9 +167,8 @@ def test_pi_planner_publishes_valid_trajectory_after_success(ros_ctx):
 def test_render_round_splits_into_requests_of_views_per_request(ros_ctx):
     from ap_msgs_py.runtime import spin_until
 
-    planner, helper, ex = _setup(
-        ros_ctx, views_per_request=5, distance_discount=0.0, distance_cost=0.0
-    )
+    no_cost = {"information.distance_discount": 0.0, "information.distance_cost": 0.0}
+    planner, helper, ex = _setup(ros_ctx, views_per_request=5, **no_cost)
     sim = FakeSim(helper)
     mapper = FakeMapper(helper)
     assert spin_until(ex, lambda: len(sim.trajectories) >= 1, 20.0)
@@ -178,14 +176,14 @@ def test_render_round_splits_into_requests_of_views_per_request(ros_ctx):
     rec = planner.pi.history[0]
     truth = [7.0 * np.maximum(c.views[:, 0, 3] + 3.0, 0.0).mean() for c in rec.candidates]
     np.testing.assert_allclose(rec.totals, truth, rtol=1e-5)
+
+
 @pytest.mark.slow
-
-
 def test_missing_trajectory_status_times_out_and_plans_again(ros_ctx):
     from ap_msgs_py.runtime import spin_until
 
-    fast = {"cruise_speed": 3.0, "acceleration": 6.0, "deceleration": 6.0, "yaw_rate": 6.0,
-            "yaw_acceleration": 30.0, "status_timeout_s": 0.3}
+    fast = {"timing.cruise_speed": 3.0, "timing.acceleration": 6.0, "timing.deceleration": 6.0,
+            "timing.yaw_rate": 6.0, "timing.yaw_acceleration": 30.0, "status_timeout_s": 0.3}
     planner, helper, ex = _setup(ros_ctx, **fast)
     sim = FakeSim(helper, auto_succeed=False)  # the vehicle never reports the trajectory
     FakeMapper(helper)
@@ -216,7 +214,8 @@ def test_render_timeout_retries_then_falls_back(ros_ctx):
 def test_terminates_and_stops_publishing(ros_ctx):
     from ap_msgs_py.runtime import spin_until
 
-    planner, helper, ex = _setup(ros_ctx, patience=2, threshold=0.15)
+    low = {"information.patience": 2, "information.threshold": 0.15}
+    planner, helper, ex = _setup(ros_ctx, **low)
     sim = FakeSim(helper)
     mapper = FakeMapper(helper, spread=0.0)  # identical members: zero information
     assert spin_until(ex, lambda: planner.terminated, 20.0)
@@ -239,7 +238,7 @@ def test_frontier_mode_plans_from_depth_images(ros_ctx):
     from ap_msgs_py.runtime import qos, spin_until
     from ap_planner.planner import camera_poses
 
-    planner, helper, ex = _setup(ros_ctx, planner="frontier", max_range=2.5)
+    planner, helper, ex = _setup(ros_ctx, planner="frontier", **{"baseline.max_range": 2.5})
     info_pub = helper.create_publisher(CameraInfo, topics.CAMERA_INFO, qos("latched"))
     depth_pub = helper.create_publisher(Image, topics.DEPTH, qos("sensor"))
     pose_pub = helper.create_publisher(PoseStamped, topics.CAMERA_POSE, qos("sensor"))
@@ -261,8 +260,8 @@ def test_frontier_mode_plans_from_depth_images(ros_ctx):
     assert 1.5 < np.linalg.norm(goal[:2] - START[:2]) < 2.6  # at the edge of the seen disc
     assert mapper.requests == []  # no rendering in the baselines
 
-@pytest.mark.slow
 
+@pytest.mark.slow
 def test_python_m_ap_planner_rejects_bad_parameter(ros_env, tmp_path):
     params = tmp_path / "p.yaml"
     params.write_text("ap_planner:\n  ros__parameters:\n    planner: nope\n")
@@ -274,8 +273,8 @@ def test_python_m_ap_planner_rejects_bad_parameter(ros_env, tmp_path):
     )
     assert proc.returncode == 1 and "planner must be one of" in proc.stderr
 
-@pytest.mark.slow
 
+@pytest.mark.slow
 def test_python_m_ap_planner_exits_cleanly_on_sigint(ros_env):
     import signal
     import time
@@ -298,8 +297,8 @@ def test_python_m_ap_planner_exits_cleanly_on_sigint(ros_env):
         if proc.poll() is None:
             proc.kill()
 
-@pytest.mark.slow
 
+@pytest.mark.slow
 def test_first_iteration_waits_for_initial_steps_and_reports_timing(ros_ctx):
     from ap_msgs_py.runtime import spin_until
 
@@ -331,7 +330,7 @@ def test_planner_that_joins_late_still_sees_the_initial_spin_succeeded(ros_ctx):
     sim = FakeSim(helper, repeat_initial=False)
     mapper = FakeMapper(helper)
     spin_until(executor, lambda: False, 1.0)  # the spin "succeeded" before the planner exists
-    params = {"n_candidates": 2, "n_views": 3, "tick_period_s": 0.05, "seed": 2}
+    params = {"sampling.n_candidates": 2, "sampling.n_views": 3, "tick_period_s": 0.05, "seed": 2}
     planner = PlannerNode(context=context, parameter_overrides=parameters_from_dict(params))
     executor.add_node(planner)
     assert spin_until(executor, lambda: len(sim.trajectories) >= 1, 20.0)

@@ -9,11 +9,18 @@ import pytest
 from ap_msgs_py.occupancy import GridMap
 from ap_planner import planner as planner_mod
 from ap_planner.baselines import BaselinePlanner, ObservedSlice
-from ap_planner.config import PlannerConfig
+from ap_planner.config import InformationConfig, PlannerConfig, SamplingConfig
 from ap_planner.errors import PlannerError
 from ap_planner.information import ViewEntropies
 from ap_planner.planner import PIPlanner
 from ap_planner.progress import GoalMemory, ProgressConfig, ProgressGuard
+
+
+def _replace(cfg, **parts):
+    """``cfg`` with fields of its nested configs replaced: ``_replace(cfg, information={...})``."""
+    return dataclasses.replace(
+        cfg, **{k: dataclasses.replace(getattr(cfg, k), **v) for k, v in parts.items()}
+    )
 
 
 def _room(n=30, res=0.2):
@@ -57,8 +64,11 @@ def test_watchdog_counts_iterations_without_progress():
 
 
 def test_failed_goals_are_not_proposed_again(monkeypatch):
-    cfg = PlannerConfig(n_candidates=3, n_views=3, reference_views=0, seed=1,
-                        goal_sampling="uniform")
+    cfg = PlannerConfig(
+        seed=1,
+        sampling=SamplingConfig(n_candidates=3, n_views=3, goal_sampling="uniform"),
+        information=InformationConfig(reference_views=0),
+    )
     pi = PIPlanner(cfg)
     real = planner_mod.candidate_to_goal
     failed: list[np.ndarray] = []
@@ -80,7 +90,7 @@ def test_failed_goals_are_not_proposed_again(monkeypatch):
     # No goal near an earlier failure was tried again.
     for xy in failed[n_failed:]:
         d = np.linalg.norm(np.asarray(failed[:n_failed]) - xy, axis=1)
-        assert d.min() > cfg.failed_goal_radius
+        assert d.min() > cfg.progress.failed_goal_radius
     assert len(second.candidates) == 3
 
 
@@ -89,8 +99,13 @@ def test_pi_planner_ends_stuck_instead_of_spinning_forever(monkeypatch):
         raise PlannerError("min-snap QP solve not accurate (test)")
 
     monkeypatch.setattr(planner_mod, "candidate_to_goal", always_fails)
-    cfg = PlannerConfig(n_candidates=4, n_views=3, stuck_iterations=3, failed_goal_radius=0.1,
-                        failed_goal_memory=100, seed=0)
+    cfg = PlannerConfig(
+        seed=0,
+        sampling=SamplingConfig(n_candidates=4, n_views=3),
+        progress=ProgressConfig(
+            stuck_iterations=3, failed_goal_radius=0.1, failed_goal_memory=100
+        ),
+    )
     pi = PIPlanner(cfg)
     start = np.array([0.0, 0.0, 1.5])
     records = []
@@ -105,21 +120,32 @@ def test_pi_planner_ends_stuck_instead_of_spinning_forever(monkeypatch):
     assert all(r.spin_only and not r.terminated for r in records[:-1])
     # Before the stall at most 2 N goals were tried per iteration; when stalled, every
     # remaining goal (hundreds of cells of the room) was.
-    assert len(pi.guard.memory.goals) > 3 * 2 * cfg.n_candidates + 100
+    assert len(pi.guard.memory.goals) > 3 * 2 * cfg.sampling.n_candidates + 100
 
 
 def test_pi_planner_with_nothing_reachable_ends_stuck():
     data = np.full((20, 20), -1, dtype=np.int8)  # nothing known
     grid = GridMap(data, 0.2, np.array([-2.0, -2.0, 1.5]))
-    pi = PIPlanner(PlannerConfig(n_candidates=2, n_views=3, stuck_iterations=2))
+    pi = PIPlanner(
+        PlannerConfig(
+            sampling=SamplingConfig(n_candidates=2, n_views=3),
+            progress=ProgressConfig(stuck_iterations=2),
+        )
+    )
     recs = [pi.plan(grid, np.array([0.0, 0.0, 1.5]), 0.0, _flat_entropies) for _ in range(3)]
     assert [r.stop_reason for r in recs] == ["", "", "stuck"]
     assert recs[-1].terminated and not recs[0].terminated
 
 
 def test_pi_planner_that_moves_is_never_stuck():
-    pi = PIPlanner(PlannerConfig(n_candidates=3, n_views=3, stuck_iterations=2,
-                                 min_goal_distance=1.0, threshold=0.0, seed=3))
+    pi = PIPlanner(
+        PlannerConfig(
+            seed=3,
+            sampling=SamplingConfig(n_candidates=3, n_views=3, min_goal_distance=1.0),
+            progress=ProgressConfig(stuck_iterations=2),
+            information=InformationConfig(threshold=0.0),
+        )
+    )
     start = np.array([0.0, 0.0, 1.5])
     for _ in range(8):
         rec = pi.plan(_room(), start, 0.0, _flat_entropies)
@@ -128,7 +154,13 @@ def test_pi_planner_that_moves_is_never_stuck():
 
 
 def test_aborted_trajectory_blocks_its_goal():
-    pi = PIPlanner(PlannerConfig(n_candidates=1, n_views=3, seed=0, failed_goal_radius=0.5))
+    pi = PIPlanner(
+        PlannerConfig(
+            seed=0,
+            sampling=SamplingConfig(n_candidates=1, n_views=3),
+            progress=ProgressConfig(failed_goal_radius=0.5),
+        )
+    )
     rec = pi.plan(_room(), np.array([0.0, 0.0, 1.5]), 0.0, _flat_entropies)
     goal = rec.chosen_candidate.goal
     pi.guard.trajectory_failed(rec.iteration, "collision")
@@ -157,8 +189,14 @@ def test_baselines_end_stuck_when_every_goal_fails(monkeypatch, mode):
     og = _known_box()
     og.passes[5:7, -2] = 0  # a frontier at the right wall: unknown cells beside free ones
     og.hits[5:7, -1] = 0
-    cfg = PlannerConfig(planner=mode, n_views=3, n_candidates=2, stuck_iterations=2,
-                        failed_goal_memory=100, failed_goal_radius=0.05, patience=50)
+    cfg = PlannerConfig(
+        planner=mode,
+        sampling=SamplingConfig(n_views=3, n_candidates=2),
+        progress=ProgressConfig(
+            stuck_iterations=2, failed_goal_memory=100, failed_goal_radius=0.05
+        ),
+        information=InformationConfig(patience=50),
+    )
     planner = BaselinePlanner(mode, og, cfg)
     recs = []
     for _ in range(10):
@@ -171,14 +209,23 @@ def test_baselines_end_stuck_when_every_goal_fails(monkeypatch, mode):
 
 def test_frontier_without_frontiers_ends_by_its_rule_not_stuck():
     og = _known_box()
-    cfg = PlannerConfig(planner="frontier", n_views=3, patience=6, stuck_iterations=2)
+    cfg = PlannerConfig(
+        planner="frontier",
+        sampling=SamplingConfig(n_views=3),
+        information=InformationConfig(patience=6),
+        progress=ProgressConfig(stuck_iterations=2),
+    )
     planner = BaselinePlanner("frontier", og, cfg)
     recs = [planner.plan(np.array([1.2, 1.2, 1.5]), 0.0) for _ in range(6)]
     assert [r.stop_reason for r in recs] == [""] * 5 + ["rule"]
 
 
 def test_missing_reference_reply_leaves_the_termination_count():
-    cfg = PlannerConfig(n_candidates=2, n_views=3, reference_views=4, threshold=10.0, seed=0)
+    cfg = PlannerConfig(
+        seed=0,
+        sampling=SamplingConfig(n_candidates=2, n_views=3),
+        information=InformationConfig(reference_views=4, threshold=10.0),
+    )
     pi = PIPlanner(cfg)
     start = np.array([0.0, 0.0, 1.5])
     low = _flat_entropies
@@ -192,6 +239,6 @@ def test_missing_reference_reply_leaves_the_termination_count():
     rec = pi.choose(prop, low(prop.all_views()), None)  # the reference reply never came
     assert rec.low_count == 2 and math.isnan(rec.reference_pi)
     # Without reference views configured, the raw best is tested as before.
-    raw = PIPlanner(dataclasses.replace(cfg, reference_views=0))
+    raw = PIPlanner(_replace(cfg, information={"reference_views": 0}))
     prop = raw.propose(_room(), start, 0.0)
     assert raw.choose(prop, low(prop.all_views()), None).low_count == 1

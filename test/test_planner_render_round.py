@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from ap_msgs_py.occupancy import GridMap
-from ap_planner.config import PlannerConfig
+from ap_planner.config import PlannerConfig, SamplingConfig
 from ap_planner.errors import PlannerError
 from ap_planner.information import ViewEntropies
 from ap_planner.planner import PIPlanner
@@ -50,10 +50,10 @@ class Clock:
 
 
 def _make(clock=None, **params):
-    base = {"n_candidates": 3, "n_views": 4, "seed": 1, "distance_discount": 0.0,
-            "distance_cost": 0.0, "render_timeout_s": 1.0, "render_retries": 2}
-    base.update(params)
-    cfg = PlannerConfig(**base)
+    base = {"seed": 1, "render_timeout_s": 1.0, "render_retries": 2,
+            "sampling.n_candidates": 3, "sampling.n_views": 4,
+            "information.distance_discount": 0.0, "information.distance_cost": 0.0}
+    cfg = PlannerConfig.from_dict({**base, **params})
     planner = PIPlanner(cfg)
     ids = itertools.count(1)
     rnd = RenderRound(planner, cfg, new_id=lambda: next(ids), clock=clock or Clock(0.0))
@@ -204,7 +204,7 @@ def test_no_reply_at_all_falls_back_to_a_random_candidate():
 
 def test_missing_reference_reply_chooses_and_leaves_termination_count():
     # Every iteration is low, so a counted iteration would raise low_count.
-    planner, rnd = _make(views_per_request=12, render_retries=1, threshold=1e6)
+    planner, rnd = _make(views_per_request=12, render_retries=1, **{"information.threshold": 1e6})
     _answer(rnd, rnd.start(_propose(planner), 0))
     assert planner.termination.low_count == 1
     proposal = _propose(planner)
@@ -258,7 +258,8 @@ def test_scoring_failure_falls_back_and_reports_the_error(monkeypatch):
 
 
 def test_default_ids_increase_even_when_the_clock_does_not():
-    cfg = PlannerConfig(n_candidates=3, n_views=4, seed=1, views_per_request=5)
+    cfg = PlannerConfig(seed=1, views_per_request=5,
+                        sampling=SamplingConfig(n_candidates=3, n_views=4))
     rnd = RenderRound(PIPlanner(cfg), cfg)
     (req,) = rnd.start(_propose(rnd.planner), 500)
     (nxt,) = rnd.on_reply(req.request_id, _entropies(req.views), 500)
@@ -279,8 +280,8 @@ def test_spin_only_proposal_and_early_result_are_errors():
 def test_partial_reference_reply_is_not_scored_and_leaves_termination_count():
     # 12 candidate views + 8 reference views in requests of 14: the second request (6 of
     # the 8 reference views) never comes back. A partial reference is not scored.
-    planner, rnd = _make(views_per_request=14, render_retries=0, threshold=1e6,
-                         reference_views=8)
+    planner, rnd = _make(views_per_request=14, render_retries=0,
+                         **{"information.threshold": 1e6, "information.reference_views": 8})
     for _ in range(2):
         _answer(rnd, rnd.start(_propose(planner), 0))
     assert planner.termination.low_count == 2

@@ -98,6 +98,56 @@ def test_declare_config_defaults_overrides_and_validation(ros_ctx) -> None:
         wrong.destroy_node()
 
 
+@dataclasses.dataclass(frozen=True)
+class _Inner:
+    speed: float = 0.5
+    """Speed, m/s."""
+    count: int = 2
+    """A count."""
+
+    def __post_init__(self) -> None:
+        if self.speed <= 0:
+            raise ValueError(f"_Inner.speed must be > 0, got {self.speed}")
+
+
+@dataclasses.dataclass(frozen=True)
+class _Outer:
+    name: str = "x"
+    """A name."""
+    inner: _Inner = dataclasses.field(default_factory=lambda: _Inner(count=3))
+    """The nested part."""
+
+
+def test_declare_config_nested_fields_are_dotted_parameters(ros_ctx) -> None:
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    context, _ = ros_ctx
+    node = rclpy.create_node(
+        "cfg_nested", context=context, parameter_overrides=[Parameter("inner.speed", value=2)]
+    )
+    try:
+        cfg = runtime.declare_config(node, _Outer)
+        assert cfg == _Outer(inner=_Inner(speed=2.0, count=3))  # the factory's default count
+        assert isinstance(cfg.inner.speed, float)
+        assert node.get_parameter("inner.count").value == 3
+        assert node.describe_parameter("inner.speed").description == "Speed, m/s."
+        assert not node.has_parameter("inner")
+    finally:
+        node.destroy_node()
+    for params, match in (
+        ([Parameter("inner.speed", value=-1.0)], "_Inner.speed must be > 0"),
+        ([Parameter("inner.count", value="many")], "parameter 'inner.count' expects int"),
+        ([Parameter("speed", value=1.0)], "'speed' is now 'inner.speed'"),
+    ):
+        bad = rclpy.create_node("cfg_nested_bad", context=context, parameter_overrides=params)
+        try:
+            with pytest.raises(runtime.ConfigError, match=match):
+                runtime.declare_config(bad, _Outer)
+        finally:
+            bad.destroy_node()
+
+
 def test_spin_until_times_out_and_succeeds(ros_ctx) -> None:
     _, executor = ros_ctx
     t0 = time.monotonic()

@@ -1,6 +1,8 @@
 # Sized so a full exploration of the default apartment finishes in minutes on two CPU cores:
 # fewer candidates and views than the paper, smaller training images, the simulator running
 # faster than real time while the planner waits for a fixed number of training steps.
+common:
+  flight_height: 1.5  # m; the launcher gives it to sim, mapper and planner
 sim:
   collision_radius: 0.12
   width: 160
@@ -9,7 +11,6 @@ sim:
   camera_rate_hz: 2.0
   time_scale: 6.0
   spin_duration_s: 8.0
-  flight_height: 1.5
 mapper:
   checkpoint_period_s: 30.0  # explore --resume restarts from the last one
   train_width: 80
@@ -19,43 +20,45 @@ mapper:
   max_views: 400
   max_keyframes: 400
   train_rays: 512
-  flight_height: 1.5
   voxel_size: 0.2
   num_threads: 2
 planner:
-  dilation_radius: 0.25
-  n_candidates: 10
-  n_views: 8
-  flight_height: 1.5
-  cruise_speed: 0.5
-  acceleration: 1.0
-  deceleration: 1.0
-  yaw_rate: 1.5
-  yaw_acceleration: 2.0
-  w_rgb: 1.0
-  w_depth: 1.0
-  w_semantic: 3.0
-  w_occupancy: 2.0
-  # Termination: the best candidate's information in excess of the best of 10 windows of
-  # already-flown views (the members' disagreement on observed views is a floor no flight
-  # reduces) stays below 0.25 nats for 8 iterations. Chosen from the rule replayed on the
-  # bench_explore runs (3 scenes of 3 families x 2 seeds, docs/benchmarks.md "Session 4"):
-  # patience 5 fired at 85-87 % of the objects on loft:1; 8 never fired before 95 %.
-  # The frontier baseline ends after `patience` iterations without a reachable frontier.
-  threshold: 0.25
-  patience: 8
-  reference_views: 80  # 10 flown groups of n_views, compared best against best
+  views_per_request: 400  # the mapper's max_views: a round is one request, one snapshot
   wait_train_steps: 60
   initial_train_steps: 250
-  min_goal_distance: 1.0
-  # Half the goals near unknown space, all away from earlier goals; the choice is by
-  # information minus 0.02 nats per metre of path (docs/design-notes.md).
-  goal_sampling: mixed
-  distance_discount: 0.0
-  distance_cost: 0.02
-  views_per_request: 400  # the mapper's max_views: a round is one request, one snapshot
   render_timeout_s: 30.0
   max_iterations: 40
+  grid:
+    dilation_radius: 0.25
+  sampling:
+    n_candidates: 10
+    n_views: 8
+    min_goal_distance: 1.0
+    # Half the goals near unknown space, all away from earlier goals; the choice is by
+    # information minus 0.02 nats per metre of path (docs/design-notes.md).
+    goal_sampling: mixed
+  timing:
+    cruise_speed: 0.5
+    acceleration: 1.0
+    deceleration: 1.0
+    yaw_rate: 1.5
+    yaw_acceleration: 2.0
+  information:
+    w_rgb: 1.0
+    w_depth: 1.0
+    w_semantic: 3.0
+    w_occupancy: 2.0
+    # Termination: the best candidate's information in excess of the best of 10 windows of
+    # already-flown views (the members' disagreement on observed views is a floor no flight
+    # reduces) stays below 0.25 nats for 8 iterations. Chosen from the rule replayed on the
+    # bench_explore runs (3 scenes of 3 families x 2 seeds, docs/benchmarks.md "Session 4"):
+    # patience 5 fired at 85-87 % of the objects on loft:1; 8 never fired before 95 %.
+    # The frontier baseline ends after `patience` iterations without a reachable frontier.
+    threshold: 0.25
+    patience: 8
+    reference_views: 80  # 10 flown groups of n_views, compared best against best
+    distance_discount: 0.0
+    distance_cost: 0.02
 run:
   final_train_steps: 300
   max_wall_s: 470.0

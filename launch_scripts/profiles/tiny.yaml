@@ -1,5 +1,7 @@
 # Tests: a couple of iterations on the default apartment with 32x24 images and a few hundred
 # training steps. Finishes in about a minute on two cores.
+common:
+  flight_height: 1.5  # m; the launcher gives it to sim, mapper and planner
 sim:
   collision_radius: 0.12
   width: 32
@@ -7,7 +9,6 @@ sim:
   camera_rate_hz: 2.0
   time_scale: 8.0
   spin_duration_s: 4.0
-  flight_height: 1.5
   wait_for_subscribers_s: 20.0
 mapper:
   train_width: 32
@@ -20,7 +21,6 @@ mapper:
   train_rays: 256
   train_samples: 16
   render_samples: 16
-  flight_height: 1.5
   voxel_size: 0.2
   occ_warmup_steps: 32
   publish_period_s: 0.5
@@ -28,20 +28,22 @@ mapper:
   checkpoint_period_s: 2.0  # --resume restarts from the last one (test_faults.py)
 planner:
   views_per_request: 64  # the mapper's max_views
-  dilation_radius: 0.25
-  n_candidates: 3
-  n_views: 3
-  flight_height: 1.5
   wait_train_steps: 20
   initial_train_steps: 40
   render_timeout_s: 20.0
   status_timeout_s: 4.0  # a dead simulator is noticed quickly (test_faults.py)
   max_iterations: 2
-  cruise_speed: 1.0
-  acceleration: 2.0
-  deceleration: 2.0
-  yaw_rate: 2.0
-  yaw_acceleration: 2.0
+  grid:
+    dilation_radius: 0.25
+  sampling:
+    n_candidates: 3
+    n_views: 3
+  timing:
+    cruise_speed: 1.0
+    acceleration: 2.0
+    deceleration: 2.0
+    yaw_rate: 2.0
+    yaw_acceleration: 2.0
 run:
   final_train_steps: 20
   max_wall_s: 180.0

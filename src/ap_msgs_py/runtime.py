@@ -165,47 +165,115 @@ def _ros_default(value: Any) -> Any:
     return value
 
 
+def _nested(hint: Any) -> bool:
+    """Whether a field's type is a dataclass, declared as dotted parameters."""
+    return isinstance(hint, type) and dataclasses.is_dataclass(hint)
+
+
+def _field_default(cls: type, f: dataclasses.Field, instance: Any) -> Any:
+    if instance is not None:
+        return getattr(instance, f.name)
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    raise ConfigError(f"config field {cls.__name__}.{f.name} needs a default")
+
+
+def _config_leaves(
+    cls: type, prefix: str = "", instance: Any = None
+) -> list[tuple[str, Any, Any, str]]:
+    """``(name, hint, default, doc)`` of every parameter of ``cls``.
+
+    A nested dataclass field recurses under ``field.``; its defaults are those of the field's
+    default instance.
+    """
+    docs = field_docs(cls)
+    hints = typing.get_type_hints(cls)
+    out: list[tuple[str, Any, Any, str]] = []
+    for f in dataclasses.fields(cls):
+        hint = hints.get(f.name, Any)
+        default = _field_default(cls, f, instance)
+        if _nested(hint):
+            out.extend(_config_leaves(hint, f"{prefix}{f.name}.", default))
+        else:
+            out.append((prefix + f.name, hint, default, docs.get(f.name, "")))
+    return out
+
+
+def _build_config(cls: type, values: Mapping[str, Any], prefix: str = "") -> Any:
+    """The (nested) dataclass ``cls`` from the dotted ``values``.
+
+    A nested field given whole (an instance under its own name) is taken as it is.
+    """
+    hints = typing.get_type_hints(cls)
+    kwargs: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):
+        name = prefix + f.name
+        hint = hints.get(f.name, Any)
+        if name in values:
+            kwargs[f.name] = values[name]
+        elif _nested(hint):
+            kwargs[f.name] = _build_config(hint, values, name + ".")
+    return cls(**kwargs)
+
+
 def declare_config(
     node: Node, cls: type[T], overrides: Mapping[str, Any] | None = None, prefix: str = ""
 ) -> T:
     """Declare every field of the frozen dataclass ``cls`` as a ROS parameter; build it once.
 
     Each field becomes parameter ``prefix + name`` with the field's default and its docstring
-    as the description. Values given at start-up (``--ros-args --params-file``, or the node's
-    ``parameter_overrides``) win over the defaults; ``overrides`` win over both.
+    as the description; a field whose type is itself a dataclass is declared field by field
+    under dotted names (``timing.cruise_speed``), recursively, and built back from them.
+    Values given at start-up (``--ros-args --params-file``, or the node's
+    ``parameter_overrides``) win over the defaults; ``overrides`` (dotted names) win over both.
 
     Raises:
-        ConfigError: a value has the wrong type, or the dataclass rejects the combination.
+        ConfigError: a value has the wrong type, the dataclass rejects the combination, or
+            a start-up parameter uses the old flat name of a nested field (``cruise_speed``
+            for ``timing.cruise_speed``).
     """
     if not dataclasses.is_dataclass(cls):
         raise ConfigError(f"{cls!r} is not a dataclass")
-    docs = field_docs(cls)
-    hints = typing.get_type_hints(cls)
     values: dict[str, Any] = {}
-    for f in dataclasses.fields(cls):
-        if f.default is not dataclasses.MISSING:
-            default = f.default
-        elif f.default_factory is not dataclasses.MISSING:
-            default = f.default_factory()
-        else:
-            raise ConfigError(f"config field {cls.__name__}.{f.name} needs a default")
-        name = prefix + f.name
-        descriptor = ParameterDescriptor(description=docs.get(f.name, ""), dynamic_typing=True)
+    for key, hint, default, doc in _config_leaves(cls):
+        name = prefix + key
+        descriptor = ParameterDescriptor(description=doc, dynamic_typing=True)
         ros_default = _ros_default(default)
         if ros_default is None:
             ros_default = ""
         node.declare_parameter(name, ros_default, descriptor)
         value = node.get_parameter(name).value
-        values[f.name] = _coerce(value, hints.get(f.name, Any), name)
+        values[key] = _coerce(value, hint, name)
+    _refuse_flat_names(node, values, prefix)
     if overrides:
-        unknown = set(overrides) - set(values)
+        parts = [k.split(".") for k in values]
+        nested = {".".join(p[:i]) for p in parts for i in range(1, len(p))}
+        unknown = set(overrides) - set(values) - nested
         if unknown:
             raise ConfigError(f"unknown {cls.__name__} fields in overrides: {sorted(unknown)}")
         values.update(overrides)
     try:
-        return cls(**values)
+        return _build_config(cls, values)
     except (TypeError, ValueError) as err:
         raise ConfigError(f"invalid {cls.__name__} for node '{node.get_name()}': {err}") from err
+
+
+def _refuse_flat_names(node: Node, values: Mapping[str, Any], prefix: str) -> None:
+    """Refuse an old flat name (``cruise_speed`` for ``timing.cruise_speed``), saying where.
+
+    That is a start-up parameter named like the leaf of a dotted one, not declared itself.
+    """
+    given = getattr(node, "_parameter_overrides", None) or {}
+    moved: dict[str, str] = {}
+    for key in values:
+        if "." in key:
+            moved.setdefault(prefix + key.rsplit(".", 1)[1], prefix + key)
+    stale = sorted(n for n in given if n in moved and not node.has_parameter(n))
+    if stale:
+        where = ", ".join(f"'{n}' is now '{moved[n]}'" for n in stale)
+        raise ConfigError(f"node '{node.get_name()}': unknown parameter {where}")
 
 
 def parameters_from_dict(values: Mapping[str, Any]) -> list[Parameter]:

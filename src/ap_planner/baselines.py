@@ -34,7 +34,7 @@ from scipy import ndimage
 from ap_msgs_py.camera import pixel_rays
 from ap_msgs_py.occupancy import FREE, OCCUPIED, UNKNOWN, GridMap
 
-from .config import BaselineConfig, GridConfig, MinSnapConfig, PlannerConfig, SamplingConfig
+from .config import BaselineConfig, GridConfig, PlannerConfig, SamplingConfig
 from .errors import PlannerError
 from .grid import build_planning_grid
 from .grid import shortest_paths as dijkstra_paths
@@ -252,13 +252,13 @@ class BaselinePlanner:
         self.mode = mode
         self.observed = observed
         self.config = config
-        self.grid_config: GridConfig = config.grid()
-        self.sampling: SamplingConfig = config.sampling()
-        self.baseline: BaselineConfig = config.baseline()
-        self.builder = TrajectoryBuilder(config.timing(), config.yaw(), MinSnapConfig())
+        self.grid_config: GridConfig = config.grid
+        self.sampling: SamplingConfig = config.sampling
+        self.baseline: BaselineConfig = config.baseline
+        self.builder = TrajectoryBuilder(config.timing, config.yaw, config.minsnap)
         self.rng = np.random.default_rng(config.seed if seed is None else seed)
         self.visited: list[npt.NDArray[np.float64]] = []
-        self.guard = ProgressGuard(config.progress())
+        self.guard = ProgressGuard(config.progress)
         self.iteration = 0
         self.no_frontier_count = 0
         self.history: list[IterationRecord] = []
@@ -266,7 +266,8 @@ class BaselinePlanner:
     @property
     def terminated(self) -> bool:
         """Frontier: no reachable frontier for ``patience`` iterations in a row."""
-        return self.mode == "frontier" and self.no_frontier_count >= self.config.patience
+        patience = self.config.information.patience
+        return self.mode == "frontier" and self.no_frontier_count >= patience
 
     def plan(self, start: npt.ArrayLike, yaw0: float) -> IterationRecord:
         """Choose a goal and build its trajectory; a spin in place (warning) if none is left.
@@ -331,7 +332,7 @@ class BaselinePlanner:
                     start,
                     yaw0,
                     cell,
-                    self.sampling.flight_height,
+                    self.config.flight_height,
                     n_views,
                 )
             except PlannerError as err:

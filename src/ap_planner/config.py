@@ -1,15 +1,17 @@
-"""Frozen configuration dataclasses of the planner (core pieces and the node's flat config).
+"""Frozen configuration dataclasses of the planner: one per core piece, nested in the node's.
 
-Every field has a docstring under it; ``ap_msgs_py.runtime.declare_config`` turns the fields of
-:class:`PlannerConfig` into ROS parameters. The core configs are built from it with
-:meth:`PlannerConfig.grid`, :meth:`PlannerConfig.timing`, ... so that one flat parameter set
-drives every piece.
+Every field has a docstring under it and is declared once, with its one default.
+:class:`PlannerConfig` holds the node's own fields and one nested config per piece
+(``cfg.timing``, ``cfg.information``, ...); ``ap_msgs_py.runtime.declare_config`` declares
+them as ROS parameters, the nested ones under dotted names (``timing.cruise_speed``).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, is_dataclass
+from typing import Any
 
 from .errors import PlannerError
 from .progress import ProgressConfig
@@ -24,6 +26,8 @@ __all__ = [
     "SamplingConfig",
     "TimingConfig",
     "YawConfig",
+    "flatten_parameters",
+    "renamed_parameters",
 ]
 
 PLANNERS = ("pi", "frontier", "frequency")
@@ -282,8 +286,9 @@ class InformationConfig:
     """Termination threshold on the best candidate's score, nats."""
     patience: int = 5
     """Consecutive iterations below ``threshold`` that end the exploration."""
-    reference_views: int = 0
-    """Already-flown views scored with every iteration's candidates (0: none). With some,
+    reference_views: int = 8
+    """Already-flown views scored with every iteration's candidates (0: none, the raw best as
+    the paper). With some,
     the termination rule tests the best candidate's *excess* information over theirs: the
     ensemble's disagreement on views it has already observed (model mismatch between the
     members) is a floor that no flight can reduce, and the rule should not wait for it."""
@@ -297,7 +302,7 @@ class InformationConfig:
     shrinks the ensemble's floor of disagreement on seen space (0.7-1.4 nats per view, not
     information about the scene), so it favours near goals by more than their information
     warrants; ``distance_cost`` does not."""
-    distance_cost: float = 0.0
+    distance_cost: float = 0.02
     """Next-best-view cost, nats per metre of path: a candidate is chosen by ``information -
     distance_cost * path length`` (after ``distance_discount``). The argmax of a difference
     is unchanged by a constant floor of disagreement, so only the information a candidate
@@ -345,8 +350,6 @@ class SamplingConfig:
     """Number of candidate goals (and trajectories) per iteration."""
     n_views: int = 20
     """Views sampled along each trajectory, the goal spin included."""
-    flight_height: float = 1.5
-    """Flight height, m (z of every waypoint but the start)."""
     min_goal_distance: float = 0.0
     """Goals closer than this to the start (straight line, m) are not sampled."""
     goal_sampling: str = "mixed"
@@ -382,10 +385,6 @@ class SamplingConfig:
             if int(value) != value or value < 1:
                 raise PlannerError(f"SamplingConfig.{name} must be an int >= 1, got {value!r}")
         _non_negative("SamplingConfig", min_goal_distance=self.min_goal_distance)
-        if not math.isfinite(self.flight_height):
-            raise PlannerError(
-                f"SamplingConfig.flight_height must be finite, got {self.flight_height}"
-            )
 
 
 @dataclass(frozen=True)
@@ -422,75 +421,26 @@ class BaselineConfig:
 
 @dataclass(frozen=True)
 class PlannerConfig:
-    """Flat parameter set of the ``ap_planner`` node (every field is a ROS parameter)."""
+    """Parameters of the ``ap_planner`` node: its own fields and one nested config per piece.
+
+    ``ap_msgs_py.runtime.declare_config`` declares the node's own fields as ROS parameters of
+    their name (``planner``, ``seed``, ``flight_height``) and every field of a nested config
+    under a dotted name (``timing.cruise_speed``, ``information.threshold``); each field is
+    declared here once, with its one default.
+    """
 
     planner: str = "pi"
     """Strategy: ``pi`` (predictive information), ``frontier`` or ``frequency``."""
-    n_candidates: int = 20
-    """Candidate goals per iteration (pi)."""
-    n_views: int = 20
-    """Views sampled along each candidate, goal spin included (pi)."""
-    w_rgb: float = 1.0
-    """Weight of the colour predictive information."""
-    w_depth: float = 1.0
-    """Weight of the depth predictive information."""
-    w_semantic: float = 3.0
-    """Weight of the semantic predictive information."""
-    w_occupancy: float = 2.0
-    """Weight of the occupancy predictive information."""
-    aggregate: str = "mean"
-    """Aggregation of the views of one trajectory: ``mean``, ``sum`` or ``excess`` (over the
-    median flown view, clipped at 0)."""
-    threshold: float = 0.15
-    """Termination threshold on the best candidate's score, nats (pi)."""
-    patience: int = 5
-    """Consecutive low iterations that terminate (pi)."""
-    threshold_relative: float = 0.0
-    """pi: an iteration is also low below this share of the run's highest excess information
-    so far (0: ``threshold`` alone)."""
-    reference_views: int = 8
-    """Already-flown camera poses scored with each iteration's candidates; termination tests
-    the best candidate's information in excess of theirs (0: the raw best, as the paper)."""
+    seed: int = 0
+    """Seed of the planner's random generator."""
     flight_height: float = 1.5
-    """Flight height, m."""
-    min_goal_distance: float = 0.0
-    """Goals closer than this to the start are not sampled, m."""
-    goal_sampling: str = "mixed"
-    """pi goals: ``uniform`` over reachable known free cells (the paper), or ``mixed``: a
-    ``boundary_fraction`` of them near unknown space, all away from earlier goals."""
-    boundary_fraction: float = 0.5
-    """Share of pi goals drawn within ``boundary_distance`` of unknown space (``mixed``)."""
-    boundary_distance: float = 0.6
-    """Distance to an unknown cell under which a goal counts as near unknown space, m."""
-    revisit_radius: float = 1.0
-    """pi goals this close to an earlier goal are drawn only when no other is left, m."""
-    distance_discount: float = 0.0
-    """pi chooses by information * exp(-distance_discount * path length), 1/m (0: the paper)."""
-    distance_cost: float = 0.02
-    """pi chooses by information - distance_cost * path length, nats/m (0: the paper)."""
+    """Flight height, m: z of every waypoint but the start, and the height of the baselines'
+    map slice (the launcher sets it from the profile's ``common.flight_height``)."""
+    max_iterations: int = 0
+    """Stop after this many iterations (0 = no limit)."""
     views_per_request: int = 400
     """Views per render request (at most the mapper's max_views): every candidate and reference
     view of a round goes in as few requests as fit, each scored on one model snapshot."""
-    cruise_speed: float = 0.5
-    """Cruise speed, m/s."""
-    acceleration: float = 1.0
-    """Speed-up ramp, m/s^2."""
-    deceleration: float = 1.0
-    """Slow-down ramp, m/s^2."""
-    yaw_rate: float = 1.0
-    """Yaw rate of the goal spin, rad/s."""
-    yaw_acceleration: float = 1.0
-    """Yaw ramp of the goal spin, rad/s^2."""
-    turns_along_path: float = 1.0
-    """Ballerina yaw: full turns along the path."""
-    turns_at_goal: float = 1.0
-    """Ballerina yaw: full turns in place at the goal."""
-    dilation_radius: float = 0.0
-    """Obstacle inflation, m; 0 = ``dilation_cells``."""
-    dilation_cells: int = 1
-    """Obstacle inflation in cells when ``dilation_radius`` is 0."""
-    margin_cells: int = 1
-    """Cells of margin around every cell that is not known free (unknown space included)."""
     wait_train_steps: int = 0
     """Mapper train steps since its last frame before planning (0 = don't wait)."""
     initial_train_steps: int = 0
@@ -502,31 +452,26 @@ class PlannerConfig:
     status_timeout_s: float = 30.0
     """Seconds beyond a trajectory's duration to wait for its terminal status; then it counts
     as aborted (the vehicle may be gone) and the planner plans again from the odometry."""
-    seed: int = 0
-    """Seed of the planner's random generator."""
-    max_iterations: int = 0
-    """Stop after this many iterations (0 = no limit)."""
-    failed_goal_radius: float = 0.4
-    """Goals within this distance of a recently failed goal are not proposed, m."""
-    failed_goal_memory: int = 8
-    """Iterations a failed goal (no trajectory, or aborted by the vehicle) is remembered."""
-    stuck_iterations: int = 4
-    """Iterations without progress after which every remaining goal is tried; twice as many
-    end the exploration with stop_reason 'stuck'."""
-    progress_distance: float = 0.15
-    """Movement between planning times that counts as progress, m."""
-    progress_cells: int = 4
-    """Newly known map cells that count as progress."""
-    beta: float = 1.0
-    """Frequency baseline inverse temperature."""
-    band: float = 0.25
-    """Baselines: half height of the ray-cast depth band around flight height, m."""
-    max_range: float = 4.0
-    """Baselines: range limit of the depth ray casting, m."""
     sample_rate: float = 50.0
     """Rate at which the published trajectory is sampled, Hz."""
     tick_period_s: float = 0.1
     """Period of the node's state-machine timer, s."""
+    sampling: SamplingConfig = field(default_factory=SamplingConfig)
+    """Candidate goals and views (``sampling.n_candidates``, ...)."""
+    information: InformationConfig = field(default_factory=InformationConfig)
+    """Scoring and termination of pi (``information.threshold``, ...)."""
+    timing: TimingConfig = field(default_factory=TimingConfig)
+    """Speed profile and limits of every trajectory (``timing.cruise_speed``, ...)."""
+    yaw: YawConfig = field(default_factory=YawConfig)
+    """The ballerina yaw (``yaw.turns_along_path``, ...)."""
+    grid: GridConfig = field(default_factory=GridConfig)
+    """Traversability of the occupancy slice (``grid.dilation_radius``, ...)."""
+    minsnap: MinSnapConfig = field(default_factory=MinSnapConfig)
+    """The minimum-snap solve (``minsnap.method``, ...)."""
+    progress: ProgressConfig = field(default_factory=ProgressConfig)
+    """Failed-goal memory and no-progress watchdog (``progress.stuck_iterations``, ...)."""
+    baseline: BaselineConfig = field(default_factory=BaselineConfig)
+    """The frontier and frequency baselines (``baseline.beta``, ...)."""
 
     def __post_init__(self) -> None:
         if self.planner not in PLANNERS:
@@ -538,6 +483,10 @@ class PlannerConfig:
             sample_rate=self.sample_rate,
             tick_period_s=self.tick_period_s,
         )
+        if not (isinstance(self.flight_height, int | float) and math.isfinite(self.flight_height)):
+            raise PlannerError(
+                f"PlannerConfig.flight_height must be finite, got {self.flight_height!r}"
+            )
         counts = ("wait_train_steps", "initial_train_steps", "render_retries", "max_iterations")
         if int(self.views_per_request) != self.views_per_request or self.views_per_request < 1:
             raise PlannerError(
@@ -548,75 +497,76 @@ class PlannerConfig:
             value = getattr(self, name)
             if int(value) != value or value < 0:
                 raise PlannerError(f"PlannerConfig.{name} must be an int >= 0, got {value!r}")
-        # Build every core config once so that invalid values fail here.
-        self.grid()
-        self.timing()
-        self.yaw()
-        self.information()
-        self.sampling()
-        self.baseline()
-        self.progress()
+        for f in fields(self):
+            kind = _nested_type(f)
+            if kind is not None and not isinstance(getattr(self, f.name), kind):
+                raise PlannerError(
+                    f"PlannerConfig.{f.name} must be a {kind.__name__}, got "
+                    f"{getattr(self, f.name)!r}"
+                )
 
-    def grid(self) -> GridConfig:
-        """The grid part."""
-        return GridConfig(
-            dilation_radius=self.dilation_radius, dilation_cells=self.dilation_cells,
-            margin_cells=self.margin_cells,
-        )
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> PlannerConfig:
+        """Build from nested or dotted names, as a profile's ``planner`` section holds them.
 
-    def timing(self) -> TimingConfig:
-        """The time-allocation part."""
-        return TimingConfig(
-            cruise_speed=self.cruise_speed,
-            acceleration=self.acceleration,
-            deceleration=self.deceleration,
-            yaw_rate=self.yaw_rate,
-            yaw_acceleration=self.yaw_acceleration,
-        )
+        ``{"seed": 1, "timing": {"cruise_speed": 1}}`` or ``{"timing.cruise_speed": 1}``.
 
-    def yaw(self) -> YawConfig:
-        """The ballerina-yaw part."""
-        return YawConfig(turns_along_path=self.turns_along_path, turns_at_goal=self.turns_at_goal)
+        Raises:
+            PlannerError: an unknown name (an old flat one says where it went), or a bad value.
+        """
+        flat = flatten_parameters(values)
+        subs = {f.name: f for f in fields(cls)}
+        nested: dict[str, dict[str, Any]] = {}
+        top: dict[str, Any] = {}
+        moved = renamed_parameters(cls)
+        for name, value in flat.items():
+            head, _, rest = name.partition(".")
+            kind = _nested_type(subs[head]) if head in subs else None
+            if head not in subs or (kind is None) != (rest == ""):
+                hint = f"; it is now '{moved[name]}'" if name in moved else ""
+                raise PlannerError(f"unknown {cls.__name__} parameter '{name}'{hint}")
+            if kind is None:
+                top[name] = value
+            else:
+                if rest not in {f.name for f in fields(kind)}:
+                    raise PlannerError(f"unknown {cls.__name__} parameter '{name}'")
+                nested.setdefault(head, {})[rest] = value
+        for head, kwargs in nested.items():
+            top[head] = _nested_type(subs[head])(**kwargs)
+        return cls(**top)
 
-    def information(self) -> InformationConfig:
-        """The scoring and termination part."""
-        return InformationConfig(
-            w_rgb=self.w_rgb,
-            w_depth=self.w_depth,
-            w_semantic=self.w_semantic,
-            w_occupancy=self.w_occupancy,
-            aggregate=self.aggregate,
-            threshold=self.threshold,
-            patience=self.patience,
-            threshold_relative=self.threshold_relative,
-            reference_views=self.reference_views,
-            distance_discount=self.distance_discount,
-            distance_cost=self.distance_cost,
-        )
 
-    def sampling(self) -> SamplingConfig:
-        """The candidate-sampling part."""
-        return SamplingConfig(
-            n_candidates=self.n_candidates,
-            n_views=self.n_views,
-            flight_height=self.flight_height,
-            min_goal_distance=self.min_goal_distance,
-            goal_sampling=self.goal_sampling,
-            boundary_fraction=self.boundary_fraction,
-            boundary_distance=self.boundary_distance,
-            revisit_radius=self.revisit_radius,
-        )
+def _nested_type(f: Any) -> type | None:
+    """The dataclass type of a nested config field, else None."""
+    kind = f.type if isinstance(f.type, type) else globals().get(str(f.type))
+    return kind if isinstance(kind, type) and is_dataclass(kind) else None
 
-    def progress(self) -> ProgressConfig:
-        """The failed-goal memory and no-progress watchdog."""
-        return ProgressConfig(
-            failed_goal_radius=self.failed_goal_radius,
-            failed_goal_memory=self.failed_goal_memory,
-            stuck_iterations=self.stuck_iterations,
-            progress_distance=self.progress_distance,
-            progress_cells=self.progress_cells,
-        )
 
-    def baseline(self) -> BaselineConfig:
-        """The baselines part."""
-        return BaselineConfig(band=self.band, max_range=self.max_range, beta=self.beta)
+def flatten_parameters(values: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested names to dotted ones, the form of ROS parameters.
+
+    ``{"timing": {"cruise_speed": 1}}`` -> ``{"timing.cruise_speed": 1}``; dotted names pass.
+    """
+    out: dict[str, Any] = {}
+    for key, value in values.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            out.update(flatten_parameters(value, name + "."))
+        else:
+            out[name] = value
+    return out
+
+
+def renamed_parameters(cls: type | None = None) -> dict[str, str]:
+    """Old flat parameter name -> its dotted name, for every field of a nested config.
+
+    ``cruise_speed`` -> ``timing.cruise_speed``; ``cls`` defaults to :class:`PlannerConfig`.
+    """
+    cls = cls or PlannerConfig
+    out: dict[str, str] = {}
+    for f in fields(cls):
+        kind = _nested_type(f)
+        if kind is not None:
+            for sub in fields(kind):
+                out.setdefault(sub.name, f"{f.name}.{sub.name}")
+    return out

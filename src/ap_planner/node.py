@@ -154,8 +154,8 @@ class PlannerNode(Node):
         # Diagnostics also go out periodically, so the state is visible while waiting.
         self.diag_timer = self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(
-            f"ap_planner ready: planner={cfg.planner}, {cfg.n_candidates} candidates x "
-            f"{cfg.n_views} views, wait_train_steps={cfg.wait_train_steps}"
+            f"ap_planner ready: planner={cfg.planner}, {cfg.sampling.n_candidates} candidates x "
+            f"{cfg.sampling.n_views} views, wait_train_steps={cfg.wait_train_steps}"
         )
 
     # ------------------------------------------------------------------ callbacks
@@ -168,7 +168,7 @@ class PlannerNode(Node):
             return
         if self.config.planner != "pi" and self.baseline is None:
             observed = ObservedSlice.like(
-                self.grid, self.config.flight_height, self.config.baseline()
+                self.grid, self.config.flight_height, self.config.baseline
             )
             self.baseline = BaselinePlanner(self.config.planner, observed, self.config)
             for depth, K, T in self._pending_frames:
@@ -188,7 +188,7 @@ class PlannerNode(Node):
                 self.aborted += 1
                 self.get_logger().warning(
                     f"trajectory {tid} was aborted by the vehicle; its goal is avoided for "
-                    f"{self.config.failed_goal_memory} iterations"
+                    f"{self.config.progress.failed_goal_memory} iterations"
                 )
             self.sim_done = True
             self.sim_done_time_ns = self._now_ns()

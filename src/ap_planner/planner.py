@@ -422,19 +422,19 @@ class PIPlanner:
     """Predictive-information planner: propose candidates, score their views, choose, stop."""
 
     def __init__(self, config: PlannerConfig | None = None, seed: int | None = None) -> None:
-        """Build from the flat config; ``seed`` overrides ``config.seed``."""
+        """Build from the node's config; ``seed`` overrides ``config.seed``."""
         config = config or PlannerConfig()
         self.config = config
-        self.grid_config: GridConfig = config.grid()
-        self.sampling: SamplingConfig = config.sampling()
-        self.information: InformationConfig = config.information()
-        self.builder = TrajectoryBuilder(config.timing(), config.yaw(), MinSnapConfig())
+        self.grid_config: GridConfig = config.grid
+        self.sampling: SamplingConfig = config.sampling
+        self.information: InformationConfig = config.information
+        self.builder = TrajectoryBuilder(config.timing, config.yaw, config.minsnap)
         self.rng = np.random.default_rng(config.seed if seed is None else seed)
         self.termination = Termination(
             self.information.threshold, self.information.patience,
             self.information.threshold_relative,
         )
-        self.guard = ProgressGuard(config.progress())
+        self.guard = ProgressGuard(config.progress)
         self.iteration = 0
         self.history: list[IterationRecord] = []
         self.flown_views: list[npt.NDArray[np.float64]] = []
@@ -523,7 +523,7 @@ class PIPlanner:
                 candidates.append(
                     candidate_to_goal(
                         self.builder, grid, paths, start, yaw0, cell,
-                        self.sampling.flight_height, m,
+                        self.config.flight_height, m,
                     )
                 )
             except PlannerError as err:
