@@ -339,6 +339,13 @@ def _explore(args: argparse.Namespace) -> int:
         seed=args.seed,
         run_dir=run_dir.resolve(),
     )
+    from ap_msgs_py import topics
+
+    remaps = _remaps(args.remap)
+    if any(rule.split(":=")[0] == topics.COLOR for rule in remaps.get("ap_mapper", [])):
+        # The mapper reads its colour from elsewhere (a fault proxy): the sim cannot see it
+        # among its own topic's subscribers, so it waits for any (the proxy) instead.
+        params["ap_sim"]["wait_for_node"] = ""
     suffix = f"-resume-{segment}" if segment else ""
     if segment:
         _catch_up(run_dir, params, args.quiet)
@@ -364,7 +371,7 @@ def _explore(args: argparse.Namespace) -> int:
         planner=args.planner,
         progress=not args.quiet,
         foxglove=None if args.foxglove is None else (args.foxglove_host, args.foxglove),
-        remaps=_remaps(args.remap),
+        remaps=remaps,
         **({"bag_dir": run_dir / f"bag{suffix}", "log_dir": run_dir / f"logs{suffix}"}
            if segment else {}),
     )

@@ -73,8 +73,6 @@ def test_node_trains_answers_and_drops_bad_input(ros_ctx, tmp_path):
     save = io.create_client(Trigger, topics.SAVE_CHECKPOINT)
     K = intrinsics(W, H, 90.0)
     model = CameraModel(W, H, K)
-    info_pub.publish(model_to_camera_info(model))
-    assert spin_until(executor, lambda: node.have_camera_info, 10.0)
 
     def publish(i, T, frame=None, skip=()):
         f = frame or ROOM.render(W, H, K, T)
@@ -95,9 +93,16 @@ def test_node_trains_answers_and_drops_bad_input(ros_ctx, tmp_path):
         spin_until(executor, lambda: False, 0.1)  # deliver before the next (keep-last 10)
 
     poses = spin_poses([0.0, 0.0, 1.2], 4)
-    for i, T in enumerate(poses):
-        publish(i, T)
+    # Frames that come before the first camera info are held, not dropped.
+    for i in (0, 1):
+        publish(i, poses[i])
+    assert node.trainer.frames == 0 and not node.have_camera_info and node.dropped == 0
+    info_pub.publish(model_to_camera_info(model))
+    assert spin_until(executor, lambda: node.have_camera_info, 10.0)
+    for i in (2, 3):
+        publish(i, poses[i])
     assert spin_until(executor, lambda: node.trainer.frames == 4, 10.0)
+    assert node.dropped == 0
 
     def steps():
         fig = _figures(diags)

@@ -9,7 +9,7 @@ sim:
   camera_rate_hz: 2.0
   time_scale: 8.0
   spin_duration_s: 4.0
-  wait_for_subscribers_s: 20.0
+  wait_for_subscribers_s: 60.0
 mapper:
   train_width: 32
   train_height: 24

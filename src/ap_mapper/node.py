@@ -10,6 +10,7 @@ import math
 import os
 import threading
 import time
+from collections import deque
 from collections.abc import Sequence
 
 import numpy as np
@@ -49,6 +50,9 @@ INFO_DTYPE = RENDER_INFO_DTYPE
 """Fields of /mapper/render/info (``ap_msgs_py.render_info``, docs/INTERFACES.md)."""
 
 _KEYS = ("color", "depth", "semantic", "pose")
+_AWAIT_INFO_FRAMES = 10
+"""Paired frames held while no camera info has arrived yet; beyond that the oldest is
+dropped (counted and logged)."""
 
 
 def observation_to_frame(m: dict, cam: CameraModel) -> Frame:
@@ -102,6 +106,10 @@ class MapperNode(Node):
         )
         self.have_camera_info = False
         self.sync = ExactStampSynchronizer(_KEYS, queue_size=10)
+        self._awaiting_info: deque[dict] = deque()
+        """Paired frames that arrived before the first camera info (kept, at most
+        ``_AWAIT_INFO_FRAMES``): the info is latched, but on its own topic it can come a
+        moment after the first images, and those frames are not to be lost."""
         self.dropped = 0
         self.dropped_requests = 0
         self.obs_received = 0
@@ -194,6 +202,9 @@ class MapperNode(Node):
             self.have_camera_info = True
         except ValueError as err:
             self._drop("camera_info", str(err))
+            return
+        while self._awaiting_info:
+            self._ingest(self._awaiting_info.popleft())
 
     def _on_obs(self, key: str, msg) -> None:
         with self._drop_lock:
@@ -206,6 +217,17 @@ class MapperNode(Node):
                        "no exact-stamp partner on the other observation topics")
         if matched is None:
             return
+        if not self.have_camera_info:
+            if len(self._awaiting_info) >= _AWAIT_INFO_FRAMES:
+                old = self._awaiting_info.popleft()["depth"].header.stamp
+                self._drop(f"frame at {old.sec}.{old.nanosec:09d}",
+                           f"no {topics.CAMERA_INFO} received yet (intrinsics unknown) after "
+                           f"{_AWAIT_INFO_FRAMES} frames")
+            self._awaiting_info.append(matched)
+            return
+        self._ingest(matched)
+
+    def _ingest(self, matched: dict) -> None:
         stamp = matched["depth"].header.stamp
         try:
             frame = self._to_frame(matched)

@@ -37,8 +37,10 @@ class SimConfig:
     """Gimbal-levelled camera (yaw only); false: rigidly mounted, tilting with the body."""
     spin_duration_s: float = 8.0
     """Duration of the initial full turn in place, simulated seconds (0: no spin)."""
-    wait_for_subscribers_s: float = 10.0
-    """Before the initial spin, wait up to this long (wall seconds) for a colour subscriber."""
+    wait_for_subscribers_s: float = 60.0
+    """Before the initial spin, wait up to this long (wall seconds) for a colour subscriber.
+    A mapper restoring a checkpoint on a loaded machine can take tens of seconds to subscribe,
+    and every frame published before it does is lost to it (the recorder still has it)."""
     wait_for_node: str = "ap_mapper"
     """The colour subscriber to wait for: a node name, or "" for any subscriber (a recorder
     or viewer that subscribes first would otherwise start the spin before the mapper is up)."""

@@ -252,8 +252,15 @@ class SimNode(Node):
         cfg = self.config
         if self.state == "waiting":
             waited = time.monotonic() - self._started
-            if not self._subscriber_ready() and waited < cfg.wait_for_subscribers_s:
+            ready = self._subscriber_ready()
+            if not ready and waited < cfg.wait_for_subscribers_s:
                 return
+            if not ready:
+                self.get_logger().warning(
+                    f"no colour subscriber {cfg.wait_for_node or ''} after "
+                    f"{cfg.wait_for_subscribers_s:.0f} s: starting anyway; frames published "
+                    "before it subscribes are lost to it"
+                )
             if cfg.spin_duration_s > 0:
                 states = spin_states(self.position, self.yaw, cfg.spin_duration_s)
                 self._start(plan_flight(states, self.scene, self.flight), SPIN_ID, "spinning")
