@@ -342,10 +342,12 @@ def _explore(args: argparse.Namespace) -> int:
     from ap_msgs_py import topics
 
     remaps = _remaps(args.remap)
-    if any(rule.split(":=")[0] == topics.COLOR for rule in remaps.get("ap_mapper", [])):
-        # The mapper reads its colour from elsewhere (a fault proxy): the sim cannot see it
-        # among its own topic's subscribers, so it waits for any (the proxy) instead.
-        params["ap_sim"]["wait_for_node"] = ""
+    for rule in remaps.get("ap_mapper", []):
+        source, _, target = rule.partition(":=")
+        if source == topics.COLOR:
+            # The mapper reads its colour from elsewhere (a fault proxy): the sim waits for
+            # the mapper's subscription there before it starts.
+            params["ap_sim"]["wait_for_topic"] = target
     suffix = f"-resume-{segment}" if segment else ""
     if segment:
         _catch_up(run_dir, params, args.quiet)

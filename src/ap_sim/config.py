@@ -44,6 +44,9 @@ class SimConfig:
     wait_for_node: str = "ap_mapper"
     """The colour subscriber to wait for: a node name, or "" for any subscriber (a recorder
     or viewer that subscribes first would otherwise start the spin before the mapper is up)."""
+    wait_for_topic: str = ""
+    """The topic on which to look for ``wait_for_node``'s subscription ("": the colour topic).
+    A mapper whose colour is remapped (behind a fault proxy) subscribes elsewhere."""
     publish_ground_truth: bool = True
     """Publish the ground-truth objects (latched MarkerArray)."""
     start_tolerance: float = 0.3

@@ -245,7 +245,8 @@ class SimNode(Node):
             return self.count_subscribers(topics.COLOR) > 0
         return any(
             info.node_name == self.config.wait_for_node
-            for info in self.get_subscriptions_info_by_topic(topics.COLOR)
+            for info in self.get_subscriptions_info_by_topic(
+                self.config.wait_for_topic or topics.COLOR)
         )
 
     def _tick(self) -> None:
