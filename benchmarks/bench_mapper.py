@@ -99,7 +99,8 @@ def main(argv: list[str] | None = None) -> int:
     tr.train(n)
     dt = time.perf_counter() - t0
     print(f"training: {n / dt:.1f} steps/s at {cfg.train_rays} rays, {len(cfg.member_widths)} "
-          f"members together (goal >= 15 on 2 cores); {cfg.train_samples} samples/ray")
+          f"members together (goal >= 25 on 2 cores, issue 13); {cfg.train_samples} "
+          "samples/ray")
     occ = [round(float(g.binary.float().mean()), 3) for g in tr.ensemble.grids]
     print(f"occupied voxel fraction per member: {occ}")
 
@@ -115,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         info = render_information(tr, poses, w, h, Kr)
         dt = time.perf_counter() - t0
-        goal = " (goal <= 5 s)" if w == 32 else ""
+        goal = " (goal <= 2 s, issue 13)" if w == 32 else ""
         print(f"render: 400 views at {w}x{h}: {dt:.2f} s{goal}; mean PI rgb "
               f"{info.information('rgb').mean():.3f} depth {info.information('depth').mean():.3f}")
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from ap_mapper import field as field_mod
 from ap_mapper.config import MapperConfig, cpu_has_amx_bf16, resolve_precision
 from ap_mapper.ensemble import Ensemble
 from ap_mapper.errors import MapperError
@@ -488,3 +489,61 @@ def test_bf16_field_matches_fp32_and_padding_changes_nothing():
     part = field(x[:100], d[:100])
     assert torch.allclose(part.density, low.density[:100], rtol=1e-3, atol=1e-5)
     assert not torch.equal(ref.density, low.density)  # bf16 really ran
+
+
+@pytest.mark.skipif(not field_mod._FUSED_CPU_LINEAR, reason="torch built without oneDNN")
+def test_fused_bf16_layers_equal_autocast_forward_and_gradients():
+    # The fused oneDNN linear+ReLU path (inference and training) does autocast's arithmetic.
+    cfg = MapperConfig(bounds_min=(0, 0, 0), bounds_max=(2, 2, 2), num_classes=5,
+                       hash_log2_table=12, density_hidden=32, head_hidden=16)
+    torch.manual_seed(0)
+    field = SemanticField(cfg)
+    field.mixed = True
+    torch.nn.init.normal_(field.encoding.table, std=0.5)
+    x = torch.rand(2500, 3) * 2
+    d = torch.nn.functional.normalize(torch.randn(2500, 3), dim=-1)
+
+    def run(fused: bool):
+        saved = field_mod._FUSED_CPU_LINEAR
+        field_mod._FUSED_CPU_LINEAR = fused
+        try:
+            field.zero_grad(set_to_none=True)
+            out = field(x, d)
+            (out.density.sum() + out.rgb.sum() + out.logits.square().sum()).backward()
+            grads = {n: p.grad.clone() for n, p in field.named_parameters()}
+            with torch.no_grad():
+                inf = field(x, d)
+            return out, inf, grads
+        finally:
+            field_mod._FUSED_CPU_LINEAR = saved
+
+    ref, ref_inf, ref_g = run(False)
+    new, new_inf, new_g = run(True)
+    for a, b in zip((*new, *new_inf), (*ref, *ref_inf), strict=True):
+        assert torch.allclose(a, b, rtol=1e-3, atol=1e-5)
+    for n, g in ref_g.items():
+        assert torch.allclose(new_g[n], g, rtol=1e-3, atol=1e-6), n
+
+
+def test_failing_fused_layers_fall_back_to_autocast_with_one_warning(monkeypatch):
+    cfg = MapperConfig(bounds_min=(0, 0, 0), bounds_max=(2, 2, 2), num_classes=5,
+                       hash_log2_table=12, density_hidden=32, head_hidden=16)
+    torch.manual_seed(0)
+    field = SemanticField(cfg)
+    field.mixed = True
+    x = torch.rand(300, 3) * 2
+    d = torch.nn.functional.normalize(torch.randn(300, 3), dim=-1)
+    monkeypatch.setattr(field_mod, "_FUSED_CPU_LINEAR", False)
+    with torch.no_grad():
+        ref = field(x, d)
+
+    def broken(mlp, x):
+        raise RuntimeError("unsupported")
+
+    monkeypatch.setattr(field_mod, "_FUSED_CPU_LINEAR", True)
+    monkeypatch.setattr(field_mod, "_mlp_inference", broken)
+    with pytest.warns(UserWarning, match="fused bf16 layers failed"), torch.no_grad():
+        out = field(x, d)
+    assert field_mod._FUSED_CPU_LINEAR is False  # for good: no second warning
+    for a, b in zip(out, ref, strict=True):
+        assert torch.equal(a, b)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from typing import NamedTuple
 
 import torch
@@ -83,6 +84,105 @@ def _pad_rows(x: Tensor, enabled: bool) -> Tensor:
     return torch.cat([x, x.new_zeros(pad, *x.shape[1:])]) if pad else x
 
 
+def _fused_cpu_linear() -> bool:
+    try:
+        return bool(torch.backends.mkldnn.is_available()) and hasattr(
+            torch.ops.mkldnn, "_linear_pointwise"
+        )
+    except (AttributeError, RuntimeError):  # pragma: no cover - builds without oneDNN
+        return False
+
+
+_FUSED_CPU_LINEAR = _fused_cpu_linear()
+"""Whether oneDNN's fused linear + ReLU (what torch.compile's CPU backend calls) exists."""
+
+
+def _mlp_inference(mlp: nn.Sequential, x: Tensor) -> Tensor:
+    """Evaluate Linear/ReLU layers in bf16 without autograd: oneDNN linear+ReLU fused.
+
+    The same arithmetic as bf16 autocast (bf16 operands, fp32 accumulation, bf16 outputs;
+    the outputs agree bit for bit) without autocast's separate ReLU passes and casts: 3-4x
+    faster on the CPU. x must already be padded to a row bucket (oneDNN kernels are planned
+    per shape). Returns bf16.
+    """
+    layers = list(mlp)
+    h = x.to(torch.bfloat16)
+    i = 0
+    while i < len(layers):
+        lin = layers[i]
+        relu = i + 1 < len(layers) and isinstance(layers[i + 1], nn.ReLU)
+        h = torch.ops.mkldnn._linear_pointwise(
+            h, lin.weight.to(torch.bfloat16), lin.bias.to(torch.bfloat16),
+            "relu" if relu else "none", [], "",
+        )
+        i += 2 if relu else 1
+    return h
+
+
+class _FusedMLP(torch.autograd.Function):
+    """Linear/ReLU layers in bf16 with oneDNN's fused forward and a hand-written backward.
+
+    Differentiable twin of :func:`_mlp_inference` for training: the same operations as bf16
+    autocast (bf16 matrix products, ReLU backward on the bf16 outputs, fp32 parameter
+    gradients cast from bf16) with the forward's ReLU fused into the products.
+    """
+
+    @staticmethod
+    def forward(ctx, x: Tensor, relus: tuple[bool, ...], *params: Tensor) -> Tensor:  # noqa: D102
+        ws = [p.to(torch.bfloat16) for p in params]
+        h = x.to(torch.bfloat16)
+        saved = []
+        for i, relu in enumerate(relus):
+            saved.append(h)
+            h = torch.ops.mkldnn._linear_pointwise(
+                h, ws[2 * i], ws[2 * i + 1], "relu" if relu else "none", [], ""
+            )
+            if relu:
+                saved.append(h)
+        ctx.relus = relus
+        ctx.x_dtype = x.dtype
+        ctx.p_dtypes = [p.dtype for p in params]
+        ctx.save_for_backward(*saved, *ws[0::2])
+        return h
+
+    @staticmethod
+    def backward(ctx, g: Tensor) -> tuple[Tensor | None, ...]:  # noqa: D102
+        relus = ctx.relus
+        n = len(relus)
+        tensors = ctx.saved_tensors
+        weights = tensors[-n:]
+        acts = tensors[:-n]
+        # acts: per layer its input, then its output when it has a ReLU
+        layer_in, layer_out, j = [], [], 0
+        for relu in relus:
+            layer_in.append(acts[j])
+            layer_out.append(acts[j + 1] if relu else None)
+            j += 2 if relu else 1
+        g = g.to(torch.bfloat16)
+        grads: list[Tensor | None] = [None] * (2 * n)
+        for i in range(n - 1, -1, -1):
+            if relus[i]:
+                g = torch.ops.aten.threshold_backward(g, layer_out[i], 0)
+            grads[2 * i] = (g.t() @ layer_in[i]).to(ctx.p_dtypes[2 * i])
+            grads[2 * i + 1] = g.sum(0).to(ctx.p_dtypes[2 * i + 1])
+            if i > 0 or ctx.needs_input_grad[0]:
+                g = g @ weights[i]
+        gx = g.to(ctx.x_dtype) if ctx.needs_input_grad[0] else None
+        return (gx, None, *grads)
+
+
+def _mlp_train(mlp: nn.Sequential, x: Tensor) -> Tensor:
+    """Differentiable bf16 evaluation of Linear/ReLU layers (see _FusedMLP); returns bf16."""
+    layers = list(mlp)
+    relus, params, i = [], [], 0
+    while i < len(layers):
+        relu = i + 1 < len(layers) and isinstance(layers[i + 1], nn.ReLU)
+        relus.append(relu)
+        params += [layers[i].weight, layers[i].bias]
+        i += 2 if relu else 1
+    return _FusedMLP.apply(x, tuple(relus), *params)
+
+
 class SemanticField(nn.Module):
     """One ensemble member: density MLP of two hidden layers, colour and class heads.
 
@@ -133,9 +233,7 @@ class SemanticField(nn.Module):
         """
         enc = self.encoding(x)
         n = enc.shape[0]
-        with torch.autocast(x.device.type, dtype=torch.bfloat16, enabled=self.mixed):
-            h = self.density_mlp(_pad_rows(enc, self.mixed))
-        h = h[:n].float()
+        h = self._mlp(self.density_mlp, enc)[:n].float()
         # Truncated exponential with a negative bias: a fresh field is thin (~0.37 / m).
         sigma = trunc_exp(h[:, 0] - 1.0)
         return sigma, h[:, 1:]
@@ -151,12 +249,28 @@ class SemanticField(nn.Module):
             rgb (N, 3) in [0, 1] and logits (N, C).
         """
         n = geo.shape[0]
-        geo_p = _pad_rows(geo, self.mixed)
-        d_p = _pad_rows(sh_encode(d), self.mixed)
-        with torch.autocast(geo.device.type, dtype=torch.bfloat16, enabled=self.mixed):
-            c = self.color_head(torch.cat([geo_p, d_p], dim=-1))
-            logits = self.class_head(geo_p)
+        c = self._mlp(self.color_head, torch.cat([geo, sh_encode(d)], dim=-1))
+        logits = self._mlp(self.class_head, geo)
         return torch.sigmoid(c[:n].float()), logits[:n].float()
+
+    def _mlp(self, mlp: nn.Sequential, x: Tensor) -> Tensor:
+        """Evaluate Linear/ReLU layers (bf16 output when self.mixed, rows padded).
+
+        In bf16 on the CPU through the fused oneDNN layers (inference or training), else
+        under autocast. A failing fused call (an unsupported CPU) falls back for good with
+        one warning.
+        """
+        global _FUSED_CPU_LINEAR
+        if self.mixed and _FUSED_CPU_LINEAR and x.device.type == "cpu":
+            fn = _mlp_train if torch.is_grad_enabled() else _mlp_inference
+            try:
+                return fn(mlp, _pad_rows(x, True))
+            except RuntimeError as err:
+                _FUSED_CPU_LINEAR = False
+                warnings.warn(f"ap_mapper: oneDNN's fused bf16 layers failed ({err}); "
+                              f"using bf16 autocast", stacklevel=2)
+        with torch.autocast(x.device.type, dtype=torch.bfloat16, enabled=self.mixed):
+            return mlp(_pad_rows(x, self.mixed))
 
     def forward(self, x: Tensor, d: Tensor) -> FieldOutput:
         """All field values at points x seen along unit directions d, both (N, 3)."""
