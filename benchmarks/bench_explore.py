@@ -456,9 +456,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     out: Path = args.out or Path("runs") / time.strftime("bench_explore-%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
-    from launch_scripts.explore import load_profile
-
     from ap_planner.config import PlannerConfig
+    from launch_scripts.explore import load_profile
 
     profile = load_profile(args.profile)
     planner_cfg = PlannerConfig.from_dict(profile["planner"])
