@@ -30,6 +30,8 @@ progress; a node died (or never came up); the user interrupted it."""
 
 _PACKAGES = {"ap_sim": "ap_sim", "ap_mapper": "ap_mapper", "ap_planner": "ap_planner"}
 _BRIDGE = "foxglove_bridge"
+_SNAPSHOT_TIMEOUT_S = 60.0
+"""A snapshot save the mapper has not answered by then is given up (and said so)."""
 
 
 @dataclass
@@ -267,7 +269,7 @@ class ExplorationSession:
         s = self.settings
         started = False
         targets = sorted(float(d) for d in getattr(s, "snapshot_distances_m", ()) or ())
-        pending: tuple[float, float, Any] | None = None
+        pending: tuple[float, float, Any, float] | None = None
         while True:
             if interrupted.is_set():
                 self._stop("interrupted", "interrupted by the user")
@@ -310,20 +312,30 @@ class ExplorationSession:
 
     def _snapshot(
         self, monitor: RunMonitor, targets: list[float],
-        pending: tuple[float, float, Any] | None, distance: float,
-    ) -> tuple[float, float, Any] | None:
+        pending: tuple[float, float, Any, float] | None, distance: float,
+    ) -> tuple[float, float, Any, float] | None:
         """Save the mapper's checkpoint once per distance target reached (never blocks).
 
         The save request is asynchronous; when its reply says it succeeded the checkpoint is
         copied to ``checkpoint_at_<target>m.pt`` (the mapper keeps overwriting its own). A
-        failed save is reported and the target dropped: the final checkpoint still comes.
+        failed save, or one unanswered after ``_SNAPSHOT_TIMEOUT_S``, is reported and the target
+        dropped: the final checkpoint still comes.
         """
         if pending is not None:
-            target, flown, future = pending
+            target, flown, future, asked = pending
             if not future.done():
-                return pending
+                if time.monotonic() - asked < _SNAPSHOT_TIMEOUT_S:
+                    return pending
+                print(f"warning: snapshot at {target:g} m not saved: the mapper did not "
+                      f"answer within {_SNAPSHOT_TIMEOUT_S:.0f} s", flush=True)
+                future.cancel()
+                return None
             source = Path(self.params["ap_mapper"]["checkpoint_path"])
-            result = future.result()
+            failure = "no reply"
+            try:
+                result = future.result()
+            except Exception as err:  # noqa: BLE001 - a failed call is reported, not raised
+                result, failure = None, str(err)
             if result is not None and result.success and source.exists():
                 dest = self.run_dir / f"checkpoint_at_{target:g}m.pt"
                 shutil.copyfile(source, dest)
@@ -332,13 +344,13 @@ class ExplorationSession:
                     print(f"snapshot: checkpoint at {flown:.1f} m (target {target:g} m) "
                           f"saved to {dest.name}", flush=True)
             else:
-                message = result.message if result is not None else "no reply"
+                message = result.message if result is not None else failure
                 print(f"warning: snapshot at {target:g} m not saved: {message}", flush=True)
             pending = None
         if targets and distance >= targets[0]:
             future = monitor.request_checkpoint()
             if future is not None:  # else the service is not up yet: ask again next time
-                return (targets.pop(0), float(distance), future)
+                return (targets.pop(0), float(distance), future, time.monotonic())
         return pending
 
     def _finish(

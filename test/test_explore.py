@@ -305,3 +305,52 @@ def test_unwritable_run_directory_is_refused_before_anything_starts(tmp_path, ca
         assert code == 2 and str(out) in err
         assert "cannot be written" in err or "not an empty directory" in err
     assert blocker.read_text() == "not a directory"  # nothing written into it
+
+
+class _Future:
+    def __init__(self, result=None, error=None, done=True):
+        self._result, self._error, self._done = result, error, done
+
+    def done(self):
+        return self._done
+
+    def cancel(self):
+        self._done = True
+
+    def result(self):
+        if self._error is not None:
+            raise self._error
+        return self._result
+
+
+def test_snapshots_copy_the_saved_map_and_give_up_on_a_failed_or_silent_save(
+    tmp_path, monkeypatch, capsys
+) -> None:
+    from types import SimpleNamespace
+
+    import launch_scripts.session as session
+
+    ckpt = tmp_path / "checkpoint.pt"
+    ckpt.write_bytes(b"map")
+    me = SimpleNamespace(params={"ap_mapper": {"checkpoint_path": str(ckpt)}},
+                         run_dir=tmp_path, outcome=session.Outcome(), progress=False)
+    replies = [_Future(SimpleNamespace(success=True, message="")),
+               _Future(error=RuntimeError("service gone")),
+               _Future(done=False)]
+    monitor = SimpleNamespace(request_checkpoint=lambda: replies.pop(0))
+    snap = session.ExplorationSession._snapshot
+    targets = [5.0, 10.0, 20.0]
+    assert snap(me, monitor, targets, None, 4.9) is None  # not there yet: nothing asked
+    pending = snap(me, monitor, targets, None, 5.2)
+    assert pending[:2] == (5.0, 5.2) and targets == [10.0, 20.0]
+    pending = snap(me, monitor, targets, pending, 11.0)  # saved, copied; 10 m asked
+    assert (tmp_path / "checkpoint_at_5m.pt").read_bytes() == b"map"
+    assert me.outcome.snapshots == [(5.0, 5.2, tmp_path / "checkpoint_at_5m.pt")]
+    pending = snap(me, monitor, targets, pending, 12.0)  # the 10 m save failed
+    assert pending is None
+    assert "snapshot at 10 m not saved: service gone" in capsys.readouterr().out
+    pending = snap(me, monitor, targets, None, 21.0)  # 20 m asked, never answered
+    monkeypatch.setattr(session, "_SNAPSHOT_TIMEOUT_S", 0.0)
+    assert snap(me, monitor, targets, pending, 22.0) is None
+    assert "did not answer" in capsys.readouterr().out
+    assert len(me.outcome.snapshots) == 1 and targets == []
