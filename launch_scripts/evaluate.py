@@ -568,13 +568,14 @@ def build_record(session: SessionLike) -> tuple[RunRecord, tuple[str, ...]]:
 
 
 def evaluate_snapshots(
-    session: SessionLike, final: Mapping[str, Any] | None
+    session: SessionLike, final: Mapping[str, Any] | None, flown_m: float = math.inf
 ) -> tuple[list[dict[str, Any]], tuple[str, ...]]:
     """Reconstruction metrics at each ``run.snapshot_distances_m`` target.
 
     A target the run reached is scored from the checkpoint saved then; one it never reached
-    (the planner stopped sooner) gets the final map's metrics, since that is the map it had
-    at that distance (``reached: false``; the final map also had the final training pass).
+    (the planner stopped sooner than ``flown_m``) gets the final map's metrics, since that is
+    the map it had at that distance (``reached: false``; the final map also had the final
+    training pass). A target reached whose save failed gets no entry, and a note.
 
     Returns:
         One entry per target (``target_m``, ``reached``, ``distance_m`` when it was saved,
@@ -605,6 +606,9 @@ def evaluate_snapshots(
                 continue
             entry.update(reached=True, distance_m=flown, train_steps=ev.train_steps,
                          **dataclasses.asdict(ev.metrics))
+        elif flown_m >= target:
+            notes.append(f"no metrics at {target:g} m: reached, but its snapshot was not saved")
+            continue
         elif final:
             entry.update(reached=False, **dict(final))
         else:
@@ -627,7 +631,8 @@ def evaluate_session(session: SessionLike) -> dict[str, Any]:
     record, notes = build_record(session)
     files = write_report(record, session.run_dir)
     metrics = json.loads(files.metrics.read_text())
-    at, snap_notes = evaluate_snapshots(session, metrics.get("reconstruction"))
+    at, snap_notes = evaluate_snapshots(
+        session, metrics.get("reconstruction"), float(metrics.get("distance_m", math.inf)))
     notes = (*notes, *snap_notes)
     if at:
         metrics["at_distance"] = at

@@ -354,3 +354,16 @@ def test_snapshots_copy_the_saved_map_and_give_up_on_a_failed_or_silent_save(
     assert snap(me, monitor, targets, pending, 22.0) is None
     assert "did not answer" in capsys.readouterr().out
     assert len(me.outcome.snapshots) == 1 and targets == []
+
+
+def test_a_reached_target_without_its_snapshot_is_not_reported_as_unreached() -> None:
+    from types import SimpleNamespace
+
+    from launch_scripts.evaluate import evaluate_snapshots
+
+    session = SimpleNamespace(settings=explore.RunSettings(snapshot_distances_m=[5.0, 50.0]),
+                              outcome=SimpleNamespace(snapshots=[]))
+    final = {"psnr_db": 20.0, "depth_mse_m2": 0.5}
+    at, notes = evaluate_snapshots(session, final, flown_m=12.0)
+    assert at == [{"target_m": 50.0, "reached": False, **final}]
+    assert notes == ("no metrics at 5 m: reached, but its snapshot was not saved",)
