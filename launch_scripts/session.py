@@ -418,6 +418,8 @@ class _InProcessNodes:
         self._context = Context()
         self._stop = threading.Event()
         self._nodes: dict[str, Any] = {}
+        self._removed: list[Any] = []
+        """Nodes taken out by :meth:`stop_node`, destroyed when the spin thread ends."""
         self._executor: MultiThreadedExecutor | None = None
 
     def start(self) -> None:
@@ -446,7 +448,7 @@ class _InProcessNodes:
                 self.error = err
             finally:
                 executor.shutdown(timeout_sec=1.0)
-                for node in self._nodes.values():
+                for node in [*self._nodes.values(), *self._removed]:
                     close = getattr(node, "close", None)
                     if callable(close):
                         close()
@@ -456,12 +458,17 @@ class _InProcessNodes:
         self._thread.start()
 
     def stop_node(self, name: str) -> None:
-        """Take one node out of the executor and destroy it; the others keep spinning."""
+        """Take one node out of the executor; the others keep spinning.
+
+        The node is destroyed when the spin thread ends, not here: a wait set the executor's
+        thread already built may still hold the node's handles, and destroying them under it
+        fails that spin ("cannot use Destroyable because destruction was requested").
+        """
         node = self._nodes.pop(name, None)
         if node is None or self._executor is None:
             return
         self._executor.remove_node(node)
-        node.destroy_node()
+        self._removed.append(node)
 
     def stop(self) -> None:
         self._stop.set()
