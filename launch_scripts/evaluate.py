@@ -249,6 +249,8 @@ def iteration_rows(events: Sequence[Any], end: RunEnd | None = None) -> tuple[It
                 pi_semantic=_number(p, "pi_semantic"),
                 pi_occupancy=_number(p, "pi_occupancy"),
                 reference_pi=_number(p, "reference_pi"),
+                **{f"{side}_{m}": _number(p, f"{side}_{m}") for side in ("max", "ref")
+                   for m in ("rgb", "depth", "semantic", "occupancy")},
                 train_steps=after.train_steps,
                 elapsed_s=max(0.0, _float(getattr(ev, "elapsed_s", 0.0), 0.0)),
                 train_s=max(0.0, _number(p, "train_wait_s", 0.0)),

@@ -70,6 +70,24 @@ class IterationRow:
     reference_pi: float = math.nan
     """Weighted information of already-flown reference views, nats: the termination rule
     tests ``best_pi - reference_pi`` (nan: none scored, the rule tests ``best_pi``)."""
+    max_rgb: float = math.nan
+    """Highest colour information among the candidates, nats (max_*: per modality, the
+    termination's best-candidate side, whichever candidate it belongs to)."""
+    max_depth: float = math.nan
+    """Highest depth information among the candidates, nats."""
+    max_semantic: float = math.nan
+    """Highest class information among the candidates, nats."""
+    max_occupancy: float = math.nan
+    """Highest occupancy information among the candidates, nats."""
+    ref_rgb: float = math.nan
+    """Highest colour information among the reference (flown) windows, nats (ref_*: per
+    modality; nan when none were scored)."""
+    ref_depth: float = math.nan
+    """Highest depth information among the reference windows, nats."""
+    ref_semantic: float = math.nan
+    """Highest class information among the reference windows, nats."""
+    ref_occupancy: float = math.nan
+    """Highest occupancy information among the reference windows, nats."""
     train_steps: int = 0
     """Mapper training steps so far."""
     elapsed_s: float = 0.0
@@ -346,6 +364,11 @@ def _write_csv(record: RunRecord, path: Path) -> None:
             writer.writerow([getattr(row, n) for n in names])
 
 
+_OPTIONAL_COLUMNS = tuple(f"{p}_{m}" for p in ("max", "ref")
+                          for m in ("rgb", "depth", "semantic", "occupancy"))
+"""Columns added in session 6: an older ``iterations.csv`` without them reads as nan."""
+
+
 def read_iterations(path: str | Path) -> list[IterationRow]:
     """Read ``iterations.csv`` back into rows (for comparisons across runs).
 
@@ -356,13 +379,15 @@ def read_iterations(path: str | Path) -> list[IterationRow]:
     rows: list[IterationRow] = []
     with Path(path).open(newline="") as f:
         reader = csv.DictReader(f)
-        missing = set(types) - set(reader.fieldnames or ())
+        present = set(reader.fieldnames or ())
+        missing = set(types) - present - set(_OPTIONAL_COLUMNS)
         if missing:
             raise ReportError(f"'{path}' lacks columns {sorted(missing)}")
         for i, raw in enumerate(reader):
             try:
                 rows.append(IterationRow(**{
-                    k: int(raw[k]) if types[k] in (int, "int") else float(raw[k]) for k in types
+                    k: int(raw[k]) if types[k] in (int, "int") else float(raw[k])
+                    for k in types if k in present
                 }))
             except ValueError as err:
                 raise ReportError(f"'{path}' row {i + 1}: {err}") from err

@@ -238,6 +238,11 @@ def test_termination_tests_excess_over_flown_views():
     # ...but the excess over already-flown views is zero: five iterations after the first
     # (which has no reference) the calibrated rule fires.
     assert r_cal.reference_pi == pytest.approx(1.4) and r_cal.terminated
+    # Per modality the reference side is recorded too (0.2 each), and absent without one.
+    np.testing.assert_allclose(r_cal.reference_scores, [0.2] * 4)
+    assert calibrated.history[0].reference_scores.shape == (4,)
+    assert np.isnan(calibrated.history[0].reference_scores).all()
+    assert np.isnan(r_raw.reference_scores).all()
     assert [h.terminated for h in calibrated.history] == [False] * 5 + [True]
     # A region the members disagree on until it is flown through keeps the excess high.
     explore = PIPlanner(

@@ -335,3 +335,16 @@ def test_planner_that_joins_late_still_sees_the_initial_spin_succeeded(ros_ctx):
     executor.add_node(planner)
     assert spin_until(executor, lambda: len(sim.trajectories) >= 1, 20.0)
     assert mapper.requests
+
+
+def test_per_modality_figures_take_column_maxima_and_ignore_unscored_candidates():
+    from ap_planner.node import _per_modality
+
+    nan = float("nan")
+    scores = np.array([[0.1, 0.5, nan, 0.02], [0.3, 0.2, nan, 0.07], [nan] * 4])
+    f = _per_modality("max", scores)
+    assert f["max_rgb"] == pytest.approx(0.3) and f["max_depth"] == pytest.approx(0.5)
+    assert f["max_occupancy"] == pytest.approx(0.07) and np.isnan(f["max_semantic"])
+    assert _per_modality("ref", np.array([1.0, 2.0, 3.0, 4.0]))["ref_semantic"] == 3.0
+    assert all(np.isnan(v) for v in _per_modality("ref", None).values())
+    assert all(np.isnan(v) for v in _per_modality("ref", np.zeros(3)).values())

@@ -36,7 +36,9 @@ def make_record(with_views=True):
     rows = tuple(
         IterationRow(iteration=i, distance_m=2.5 * i, objects_found=min(i, 3),
                      best_pi=1.0 / (i + 1), pi_rgb=0.1 * i, pi_depth=0.2, pi_semantic=0.3,
-                     pi_occupancy=0.05, reference_pi=0.4 / i, train_steps=100 * (i + 1),
+                     pi_occupancy=0.05, reference_pi=0.4 / i, max_occupancy=0.06,
+                     ref_occupancy=0.01 * i, max_rgb=0.2, ref_rgb=0.1, max_depth=0.3,
+                     ref_depth=0.2, max_semantic=0.4, ref_semantic=0.3, train_steps=100 * (i + 1),
                      elapsed_s=10.0 * i, train_s=1.0, render_s=2.0, plan_s=0.5, flight_s=3.0)
         for i in range(1, 6)
     )
@@ -104,13 +106,32 @@ def test_write_report_files_parse_and_hold_the_values(tmp_path):
     assert len(rows) == 5 and float(rows[2]["distance_m"]) == pytest.approx(7.5)
     assert int(rows[4]["objects_found"]) == 3 and float(rows[0]["best_pi"]) == 0.5
     assert read_iterations(files.iterations) == list(rec.iterations)
-
+    assert float(rows[1]["ref_occupancy"]) == pytest.approx(0.02)
     for png in (files.objects_vs_distance, files.information, files.map, files.views):
         img = imread(png)
         assert img.ndim == 3 and img.shape[0] > 100 and img.shape[1] > 100
         assert img[..., :3].std() > 0.01  # something was drawn
     # The views figure has one row per view: taller with more views.
     assert imread(files.views).shape[0] > imread(files.information).shape[0]
+
+
+def test_iterations_csv_from_before_the_per_modality_columns_reads_them_as_nan(tmp_path):
+    files = write_report(make_record(with_views=False), tmp_path)
+    with files.iterations.open() as f:
+        table = list(csv.reader(f))
+    keep = [i for i, name in enumerate(table[0])
+            if not name.startswith(("max_", "ref_"))]
+    old = tmp_path / "old.csv"
+    old.write_text("\n".join(",".join(r[i] for i in keep) for r in table) + "\n")
+    rows = read_iterations(old)
+    assert len(rows) == 5 and rows[0].best_pi == 0.5
+    assert math.isnan(rows[0].ref_occupancy) and math.isnan(rows[4].max_rgb)
+    # A column that was always there is still required.
+    drop = [i for i in keep if table[0][i] != "reference_pi"]
+    (tmp_path / "bad.csv").write_text(
+        "\n".join(",".join(r[i] for i in drop) for r in table) + "\n")
+    with pytest.raises(ReportError, match="reference_pi"):
+        read_iterations(tmp_path / "bad.csv")
 
 
 def test_report_without_views_or_reconstruction(tmp_path):

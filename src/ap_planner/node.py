@@ -52,7 +52,7 @@ from ap_msgs_py.trajectory import matrices_to_path, states_to_trajectory
 from .baselines import BaselinePlanner, ObservedSlice
 from .config import PlannerConfig
 from .errors import PlannerError
-from .information import ViewEntropies
+from .information import MODALITIES, ViewEntropies
 from .planner import IterationRecord, PIPlanner, path_poses
 from .render_round import RenderRequest, RenderRound, RoundResult
 
@@ -64,6 +64,20 @@ _MAX_PENDING_FRAMES = 200
 def _qos(name: str):
     return qos(topics.topic_spec(name).qos)
 
+
+
+def _per_modality(prefix: str, values) -> dict[str, float]:
+    """``{prefix}_{modality}`` figures from (4,) values or the column maxima of (N, 4) ones.
+
+    Unscored (nan) entries are ignored; a column that is nan throughout gives nan.
+    """
+    arr = np.full((1, len(MODALITIES)), np.nan) if values is None else np.atleast_2d(
+        np.asarray(values, dtype=np.float64))
+    if arr.shape[1:] != (len(MODALITIES),) or len(arr) == 0:
+        arr = np.full((1, len(MODALITIES)), np.nan)
+    top = np.where(np.isfinite(arr), arr, -np.inf).max(axis=0)
+    return {f"{prefix}_{m}": float(v) if np.isfinite(v) else math.nan
+            for m, v in zip(MODALITIES, top, strict=True)}
 
 class PlannerNode(Node):
     """Plans the next trajectory whenever the last one has finished (see module docstring)."""
@@ -436,6 +450,10 @@ class PlannerNode(Node):
             "pi_depth": scores.get("depth", math.nan),
             "pi_semantic": scores.get("semantic", math.nan),
             "pi_occupancy": scores.get("occupancy", math.nan),
+            # Per modality the highest candidate mean and the highest reference-window mean:
+            # enough to replay a per-modality termination rule on iterations.csv.
+            **_per_modality("max", rec.scores if rec is not None else None),
+            **_per_modality("ref", rec.reference_scores if rec is not None else None),
             "low_count": rec.low_count if rec is not None else 0,
             "no_progress_iterations": rec.no_progress if rec is not None else 0,
             "failed_goals": len(core.guard.memory.goals) if core is not None else 0,

@@ -268,6 +268,12 @@ class IterationRecord:
     :data:`ap_planner.progress.STOP_REASONS`); empty while exploring."""
     no_progress: int = 0
     """Iterations in a row without progress, this one included."""
+    reference_scores: npt.NDArray[np.float64] = field(
+        default_factory=lambda: np.full(len(MODALITIES), np.nan)
+    )
+    """(4,) per modality, the highest mean information of a reference group (the flown
+    windows of :meth:`PIPlanner.reference_views`), nats; nan when none were scored. With
+    ``scores.max(axis=0)`` it lets a run's termination be replayed per modality."""
 
     @property
     def chosen_candidate(self) -> Candidate:
@@ -464,14 +470,16 @@ class PIPlanner:
         starts = self.rng.integers(0, len(flown) - m + 1, size=groups)
         return np.concatenate([flown[s : s + m] for s in np.sort(starts)], axis=0)
 
-    def reference_score(self, reference: ViewEntropies) -> float:
-        """Score of the best reference group (see :meth:`reference_views`), nats."""
+    def reference_score(self, reference: ViewEntropies) -> tuple[float, np.ndarray]:
+        """Score of the best reference group (see :meth:`reference_views`), nats.
+
+        Also returns (4,) per modality the highest group mean.
+        """
         m = self.sampling.n_views
         n = len(reference.marginal)
         groups = n // m if n >= m and n % m == 0 else 1
-        return float(
-            score_candidates(reference, groups, self.information, self.floor).total.max()
-        )
+        scores = score_candidates(reference, groups, self.information, self.floor)
+        return float(scores.total.max()), scores.per_modality.max(axis=0)
 
     def update_floor(self, reference: ViewEntropies | None) -> float:
         """The ``excess`` aggregation's floor, nats: median information of the flown views.
@@ -592,9 +600,9 @@ class PIPlanner:
         )
         best = float(scores.total[scores.best])
         totals, chosen = self._discounted(proposal, scores.total)
-        ref = math.nan
+        ref, ref_mod = math.nan, np.full(len(MODALITIES), np.nan)
         if reference is not None and len(reference.marginal) > 0:
-            ref = self.reference_score(reference)
+            ref, ref_mod = self.reference_score(reference)
         if math.isfinite(ref):
             terminated = self.termination.update(best - ref)
         elif len(proposal.reference):
@@ -611,6 +619,7 @@ class PIPlanner:
             fallback=False,
             terminated=terminated,
             reference_pi=ref,
+            reference_scores=ref_mod,
         )
 
     def _discounted(
@@ -693,7 +702,7 @@ class PIPlanner:
 
     def _record(
         self, proposal, per_mod, totals, chosen, best, warning, *, fallback, terminated,
-        reference_pi=math.nan,
+        reference_pi=math.nan, reference_scores=None,
     ) -> IterationRecord:
         self.iteration += 1
         if not proposal.spin_only:
@@ -717,6 +726,8 @@ class PIPlanner:
             fallback=fallback,
             warning=warning,
             reference_pi=float(reference_pi),
+            reference_scores=(np.full(len(MODALITIES), np.nan) if reference_scores is None
+                              else np.asarray(reference_scores, dtype=np.float64)),
             stop_reason=stop,
             no_progress=self.guard.idle,
         )
