@@ -347,18 +347,50 @@ def rule_table(runs: Sequence[RunResult], thresholds: Sequence[float], patience:
     return "\n".join(lines)
 
 
-def timing_table(runs: Sequence[RunResult]) -> str:
-    """Mean wall time per planning iteration, split."""
+def training_rates(run: RunResult, time_scale: float = 1.0) -> dict[str, float]:
+    """Training while frames arrive against training while the planner waits, and real time.
+
+    ``flight_steps_per_s``: mapper steps during the flights per wall second of flight (frames
+    arriving, the simulator rendering them on the same cores); ``wait_steps_per_s``: steps
+    while the planner waited after a flight (no frames: the idle rate); ``flight_share``:
+    their ratio; ``wall_per_flight``: wall time per iteration over the simulated flight time
+    (flight wall time x ``time_scale``), 1 = real time. Iteration 1 (after the initial
+    training) is left out of the rates; nan where nothing was recorded (older runs).
+    """
+    rows = [r for r in run.iterations if r.iteration > 1]
+    fs = sum(r.flight_steps for r in rows)
+    ft = sum(r.flight_s for r in rows)
+    ws = sum(r.wait_steps for r in rows)
+    wt = sum(r.train_s for r in rows)
+    flight = fs / ft if ft > 0 and fs > 0 else math.nan
+    wait = ws / wt if wt > 0 and ws > 0 else math.nan
+    t = time_split(run)
+    sim_flight = t["flight_s"] * time_scale
+    return {
+        "flight_steps_per_s": flight,
+        "wait_steps_per_s": wait,
+        "flight_share": flight / wait if math.isfinite(flight) and math.isfinite(wait)
+        else math.nan,
+        "wall_per_flight": t["total"] / sim_flight if sim_flight > 0 else math.nan,
+    }
+
+
+def timing_table(runs: Sequence[RunResult], time_scale: float = 1.0) -> str:
+    """Mean wall time per planning iteration, split; training rates and real-time factor."""
     lines = [
         "| scene | planner | seed | train (s) | render (s) | plan (s) | flight (s) | other (s) "
-        "| per iteration (s) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| per iteration (s) | steps/s in flight | steps/s waiting | in flight / waiting "
+        "| wall / flight time |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in _order(runs):
         t = time_split(r)
+        q = training_rates(r, time_scale)
         lines.append(
             f"| {r.scene} | {r.planner} | {r.seed} | "
-            + " | ".join(f"{t[k]:.2f}" for k in (*PARTS, "other", "total")) + " |"
+            + " | ".join(f"{t[k]:.2f}" for k in (*PARTS, "other", "total")) + " | "
+            + " | ".join(f"{q[k]:.2f}" for k in ("flight_steps_per_s", "wait_steps_per_s",
+                                                  "flight_share", "wall_per_flight")) + " |"
         )
     return "\n".join(lines)
 
@@ -528,7 +560,9 @@ def main(argv: Sequence[str] | None = None) -> int:
               "distance, objects found)\n\n"
               + rule_table(runs, thresholds, patience,
                            float(rule.threshold_relative)) + "\n")
-    print("Wall time per planning iteration (mean)\n\n" + timing_table(runs) + "\n")
+    time_scale = float(sim_params.get("time_scale", 1.0))
+    print(f"Wall time per planning iteration (mean; flight time = wall x time_scale "
+          f"{time_scale:g})\n\n" + timing_table(runs, time_scale) + "\n")
     print("Planner comparison (launch_scripts.compare)\n\n" + format_table(comparison) + "\n")
     (out / "bench.json").write_text(json.dumps({
         "profile": args.profile, "budgets_m": budgets, "oracle": oracle, "planners": summary,

@@ -257,6 +257,8 @@ def iteration_rows(events: Sequence[Any], end: RunEnd | None = None) -> tuple[It
                 render_s=max(0.0, _number(p, "render_s", 0.0)),
                 plan_s=max(0.0, _number(p, "plan_s", 0.0)),
                 flight_s=after.flight_s,
+                flight_steps=int(max(0.0, _number(p, "flight_steps", 0.0))),
+                wait_steps=int(max(0.0, _number(p, "wait_steps", 0.0))),
             )
         )
     return tuple(rows)

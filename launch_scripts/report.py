@@ -100,6 +100,10 @@ class IterationRow:
     """Wall time of this iteration's candidate generation and scoring, seconds."""
     flight_s: float = 0.0
     """Wall time of this iteration's flight, seconds."""
+    flight_steps: int = 0
+    """Mapper training steps during that flight (while its frames arrived)."""
+    wait_steps: int = 0
+    """Mapper training steps while the planner waited after the flight."""
 
     def __post_init__(self) -> None:
         if self.distance_m < 0 or self.objects_found < 0 or self.train_steps < 0:
@@ -365,7 +369,8 @@ def _write_csv(record: RunRecord, path: Path) -> None:
 
 
 _OPTIONAL_COLUMNS = tuple(f"{p}_{m}" for p in ("max", "ref")
-                          for m in ("rgb", "depth", "semantic", "occupancy"))
+                          for m in ("rgb", "depth", "semantic", "occupancy")) + (
+    "flight_steps", "wait_steps")
 """Columns added in session 6: an older ``iterations.csv`` without them reads as nan."""
 
 

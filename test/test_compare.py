@@ -271,3 +271,30 @@ def test_bench_explore_replays_the_rule_and_the_information_trend():
     assert t["excess_early"] == pytest.approx(0.2) and t["above"] == 1.0
     table = bench.rule_table([run], [0.05, 0.25], patience=2)
     assert "| s | 0 | 12/20 | never | 9.0 m, 30 % |" in table
+
+
+def test_bench_explore_training_rates_and_real_time_factor():
+    import importlib.util
+    from types import SimpleNamespace
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_explore.py"
+    spec = importlib.util.spec_from_file_location("bench_explore", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    # Iterations 30 s apart: 10 s of flight with 50 steps, 12 s of waiting with 120 steps.
+    rows = tuple(
+        SimpleNamespace(iteration=i, elapsed_s=30.0 * i, train_s=12.0, render_s=3.0,
+                        plan_s=1.0, flight_s=10.0, flight_steps=50 if i > 1 else 999,
+                        wait_steps=120 if i > 1 else 999)
+        for i in range(1, 5)
+    )
+    q = bench.training_rates(SimpleNamespace(iterations=rows), time_scale=2.0)
+    assert q["flight_steps_per_s"] == pytest.approx(5.0)  # iteration 1 left out
+    assert q["wait_steps_per_s"] == pytest.approx(10.0)
+    assert q["flight_share"] == pytest.approx(0.5)
+    assert q["wall_per_flight"] == pytest.approx(30.0 / 20.0)  # 10 s wall = 20 s simulated
+    old = tuple(SimpleNamespace(**{**vars(r), "flight_steps": 0, "wait_steps": 0})
+                for r in rows)
+    q = bench.training_rates(SimpleNamespace(iterations=old))
+    assert math.isnan(q["flight_steps_per_s"]) and math.isnan(q["flight_share"])
+    assert "| steps/s in flight |" in bench.timing_table([])

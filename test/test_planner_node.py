@@ -77,6 +77,7 @@ class FakeMapper:
         self.sizes = []
         self.planner_diag = []
         self.steps = 10_000
+        self.total = 1  # train_steps in all
         occ = node.create_publisher(OccupancyGrid, topics.OCCUPANCY, qos("latched"))
         occ.publish(grid_to_occupancy(_room_grid(), 0))
         info_pub = node.create_publisher(PointCloud2, topics.RENDER_INFO, qos("reliable"))
@@ -110,7 +111,8 @@ class FakeMapper:
             0.1,
             lambda: diag_pub.publish(
                 figures_to_diagnostics(
-                    "ap_mapper", {"steps_since_last_frame": self.steps, "train_steps": 1}
+                    "ap_mapper",
+                    {"steps_since_last_frame": self.steps, "train_steps": self.total},
                 )
             ),
         )
@@ -348,3 +350,31 @@ def test_per_modality_figures_take_column_maxima_and_ignore_unscored_candidates(
     assert _per_modality("ref", np.array([1.0, 2.0, 3.0, 4.0]))["ref_semantic"] == 3.0
     assert all(np.isnan(v) for v in _per_modality("ref", None).values())
     assert all(np.isnan(v) for v in _per_modality("ref", np.zeros(3)).values())
+
+
+def test_wait_counts_flight_counts_the_steps_trained_during_the_flight(ros_ctx):
+    from ap_msgs_py.runtime import spin_until
+
+    planner, helper, ex = _setup(ros_ctx, wait_train_steps=50, wait_counts_flight=True)
+    sim = FakeSim(helper, auto_succeed=False)
+    mapper = FakeMapper(helper)
+    mapper.steps, mapper.total = 100, 100
+    assert spin_until(ex, lambda: len(sim.trajectories) >= 1, 20.0)
+    # No step since the last frame, but 60 during the flight: enough with the option.
+    mapper.steps = 0
+    spin_until(ex, lambda: planner._steps_published == 100, 2.0)
+    mapper.total = 160
+    spin_until(ex, lambda: planner.mapper_total_steps == 160, 2.0)
+    sim.succeed(sim.trajectories[0][0])
+    assert spin_until(ex, lambda: len(sim.trajectories) >= 2, 20.0)
+    assert spin_until(ex, lambda: any(d["iteration"] == "2" for d in mapper.planner_diag), 3.0)
+    d = next(d for d in mapper.planner_diag if d["iteration"] == "2")
+    assert float(d["flight_steps"]) == 60 and float(d["wait_steps"]) == 0
+    # 30 steps in the next flight are not enough: it waits until 50 are reached.
+    spin_until(ex, lambda: planner._steps_published == 160, 2.0)
+    mapper.total = 190
+    spin_until(ex, lambda: planner.mapper_total_steps == 190, 2.0)
+    sim.succeed(sim.trajectories[1][0])
+    assert not spin_until(ex, lambda: len(sim.trajectories) >= 3, 1.5)
+    mapper.total = 215
+    assert spin_until(ex, lambda: len(sim.trajectories) >= 3, 20.0)

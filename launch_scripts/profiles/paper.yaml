@@ -27,6 +27,10 @@ planner:
   views_per_request: 400  # the mapper's max_views: a round is one request, one snapshot
   wait_train_steps: 2000
   initial_train_steps: 4000
+  # 2000 steps per iteration, those trained while the trajectory's frames arrive included:
+  # the planner waits only for the rest (the default profile waits 60 steps after the last
+  # frame instead).
+  wait_counts_flight: true
   render_timeout_s: 120.0
   max_iterations: 100
   grid:

@@ -445,6 +445,11 @@ class PlannerConfig:
     """Mapper train steps since its last frame before planning (0 = don't wait)."""
     initial_train_steps: int = 0
     """Train steps to wait for before the first iteration instead (0 = wait_train_steps)."""
+    wait_counts_flight: bool = False
+    """Count the steps trained during the flight towards ``wait_train_steps``: the wait is for
+    that many steps since the trajectory was sent (and one mapper report after its end), not
+    since the last frame. The same training per iteration with less waiting where the mapper
+    trains while frames arrive (the paper profile: 2000 steps per iteration)."""
     render_timeout_s: float = 10.0
     """Time to wait for a render reply, s."""
     render_retries: int = 2

@@ -4,7 +4,8 @@ A timer drives a small state machine; callbacks only translate messages and reco
 
 ``waiting`` (for the last trajectory's terminal status, the odometry, the occupancy slice
 and, if ``wait_train_steps`` > 0, a mapper diagnostics message received after that status
-with ``steps_since_last_frame >= wait_train_steps``) -> ``rendering`` (pi only: a
+with ``steps_since_last_frame >= wait_train_steps``, or with ``wait_counts_flight`` that many
+steps since the trajectory was sent) -> ``rendering`` (pi only: a
 :class:`~ap_planner.render_round.RenderRound` decides the ``/mapper/render/views`` requests,
 matches the ``/mapper/render/info`` replies by stamp, retries after ``render_timeout_s`` and
 chooses or falls back; the node publishes its requests and feeds it replies and ticks)
@@ -105,9 +106,15 @@ class PlannerNode(Node):
         self._t_sim_done = time.monotonic()
         self._t_plan_start = time.monotonic()
         self._plan_compute_s = 0.0
-        self.timing = {"train_wait_s": 0.0, "render_s": 0.0, "plan_s": 0.0, "flight_s": 0.0}
+        self.timing = {"train_wait_s": 0.0, "render_s": 0.0, "plan_s": 0.0, "flight_s": 0.0,
+                       "flight_steps": 0.0, "wait_steps": 0.0}
         self.mapper_steps: int | None = None
+        """The mapper's last reported steps since its last frame."""
+        self.mapper_total_steps: int | None = None
+        """The mapper's last reported train steps in all."""
         self.mapper_steps_time_ns = 0
+        self._steps_published = 0  # mapper_total_steps when the trajectory was sent
+        self._steps_sim_done = 0  # ... and when its flight ended
         self.grid = None
         self.body = None
         self.camera = None
@@ -204,9 +211,13 @@ class PlannerNode(Node):
                     f"trajectory {tid} was aborted by the vehicle; its goal is avoided for "
                     f"{self.config.progress.failed_goal_memory} iterations"
                 )
-            self.sim_done = True
-            self.sim_done_time_ns = self._now_ns()
-            self._t_sim_done = time.monotonic()
+            self._flight_ended()
+
+    def _flight_ended(self) -> None:
+        self.sim_done = True
+        self.sim_done_time_ns = self._now_ns()
+        self._t_sim_done = time.monotonic()
+        self._steps_sim_done = self.mapper_total_steps or 0
 
     def _on_odometry(self, msg: Odometry) -> None:
         try:
@@ -219,7 +230,10 @@ class PlannerNode(Node):
         if mapper and "steps_since_last_frame" in mapper:
             try:
                 self.mapper_steps = int(float(mapper["steps_since_last_frame"]))
-            except ValueError:
+                total = mapper.get("train_steps")
+                if total is not None:
+                    self.mapper_total_steps = int(float(total))
+            except (ValueError, OverflowError):
                 return
             self.mapper_steps_time_ns = self._now_ns()
 
@@ -294,9 +308,7 @@ class PlannerNode(Node):
         if core is not None:
             core.guard.trajectory_failed(self.iteration, "no status from the vehicle")
         self.status_deadline = math.inf
-        self.sim_done = True
-        self.sim_done_time_ns = self._now_ns()
-        self._t_sim_done = time.monotonic()
+        self._flight_ended()
         self._publish_diagnostics()
 
     def _ready(self) -> bool:
@@ -312,6 +324,9 @@ class PlannerNode(Node):
         if needed > 0:
             if self.mapper_steps is None or self.mapper_steps_time_ns < self.sim_done_time_ns:
                 return False
+            if (self.config.wait_counts_flight and self.iteration > 0
+                    and self.mapper_total_steps is not None):
+                return self.mapper_total_steps - self._steps_published >= needed
             if self.mapper_steps < needed:
                 return False
         return True
@@ -322,6 +337,10 @@ class PlannerNode(Node):
         self._t_plan_start = time.monotonic()
         self.timing["train_wait_s"] = self._t_plan_start - self._t_sim_done
         self.timing["flight_s"] = self._t_sim_done - self._t_published
+        # Steps trained while the frames of the flight arrived, and while the planner waited.
+        now_steps = self.mapper_total_steps or 0
+        self.timing["flight_steps"] = float(max(0, self._steps_sim_done - self._steps_published))
+        self.timing["wait_steps"] = float(max(0, now_steps - self._steps_sim_done))
         self._plan_compute_s = 0.0
         try:
             if self.pi is not None:
@@ -403,6 +422,7 @@ class PlannerNode(Node):
             return
         self.state = "waiting"
         self._t_published = time.monotonic()
+        self._steps_published = self.mapper_total_steps or 0
         self.status_deadline = (
             self._t_published + rec.trajectory.duration + self.config.status_timeout_s
         )
