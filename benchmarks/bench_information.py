@@ -61,7 +61,7 @@ import yaml
 from ap_mapper.config import FORMAT_1_SETTINGS, MapperConfig
 from ap_mapper.evaluation import evaluate
 from ap_mapper.freespace import FREE, classify_voxels, height_slice, planning_obstacles
-from ap_mapper.information import MODALITIES, render_information
+from ap_mapper.information import MODALITIES, information_floors, render_information
 from ap_mapper.keyframes import Frame
 from ap_mapper.occupancy import VoxelIndexer
 from ap_mapper.trainer import Trainer
@@ -70,6 +70,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PROFILE = ROOT / "launch_scripts" / "profiles" / "default.yaml"
 WEIGHTS = {"rgb": 1.0, "depth": 1.0, "semantic": 3.0, "occupancy": 2.0}
 GROUPS = ("unknown", "seen_last", "seen_long", "flown")
+PIXEL_FLOORS = (0.5, 1.0, 1.5, 2.0)
+"""Per-pixel floors (weighted nats) the clipped-excess contrast is printed for."""
 LABELS = {"unknown": 0, "seen_last": 1, "seen_mid": 2, "seen_long": 3, "via_unknown": 4}
 NO_LABEL = -1
 
@@ -312,9 +314,10 @@ def weighted_total(info_by_mod: dict[str, np.ndarray]) -> np.ndarray:
     return sum(WEIGHTS[m] * info_by_mod[m] for m in MODALITIES)
 
 
-def score_views(tr: Trainer, poses: np.ndarray, width: int, height: int, K: np.ndarray):
-    """Per-view and per-pixel information per modality (keep_maps)."""
-    info = render_information(tr, poses, width, height, K, keep_maps=True)
+def score_views(tr: Trainer, poses: np.ndarray, width: int, height: int, K: np.ndarray,
+                floors=None):
+    """Per-view and per-pixel information per modality (keep_maps), above ``floors``."""
+    info = render_information(tr, poses, width, height, K, keep_maps=True, floors=floors)
     per_view = {m: info.information(m) for m in MODALITIES}
     maps = info.maps
     per_pixel = {
@@ -348,7 +351,7 @@ def fmt(x: np.ndarray) -> str:
 
 RENDER_FIELDS = ("unknown_space", "unknown_closing", "render_background",
                  "background_depth_var", "render_samples", "grid_transmittance", "min_rgb_var",
-                 "min_depth_var")
+                 "min_depth_var", "pixel_floor_quantile", "floor_views")
 """MapperConfig fields that only change rendering: --render variants may set them."""
 
 
@@ -376,14 +379,24 @@ def score_groups(tr, groups, pool, labels, rw, rh, K_r, args):
     all_px: dict[str, list] = {m: [] for m in (*MODALITIES, "total")}
     all_lab = []
     keep = {}
+    floors = information_floors(tr, rw, rh, K_r)  # as the node does per request
+    if floors is not None:
+        rec["floors"] = [round(float(f), 4) for f in floors]
     for g in GROUPS:
         idx = groups[g]
         rec["groups"][g] = {"n": len(idx)}
         if not idx:
             continue
         poses = np.stack([pool[i] for i in idx])
-        pv, pp = score_views(tr, poses, rw, rh, K_r)
+        pv, pp = score_views(tr, poses, rw, rh, K_r, floors)
         rec["groups"][g].update({m: [float(x) for x in pv[m]] for m in pv})
+        # Per view, the mean over its pixels of the weighted information above a per-pixel
+        # floor (clipped at 0): what a score that ignores the seen floor pixel by pixel sees.
+        tot = pp["total"].reshape(len(idx), -1)
+        rec["groups"][g]["above"] = {
+            f"{f:g}": [float(x) for x in np.maximum(tot - f, 0.0).mean(axis=1)]
+            for f in PIXEL_FLOORS
+        }
         if args.members:
             rec["groups"][g]["members"] = member_stats(tr, poses, rw, rh, K_r)
         for m in pp:
@@ -558,7 +571,8 @@ def print_record(rec: dict) -> None:
     """The per-iteration table."""
     it, g = rec["iteration"], rec["groups"]
     print(f"-- iteration {it}: {rec['frames']} frames, {rec['steps']} steps "
-          f"(render: {rec['render']})")
+          f"(render: {rec['render']})"
+          + (f", per-pixel floors {rec['floors']}" if "floors" in rec else ""))
     print(f"   {'group':10s} {'n':>3s}  " + "  ".join(f"{m:>13s}" for m in (*MODALITIES, "total")))
     for name in GROUPS:
         row = g[name]
@@ -575,6 +589,14 @@ def print_record(rec: dict) -> None:
         uo = np.mean(g["unknown"].get("occupancy", [np.nan]))
         ro = np.mean(g[ref].get("occupancy", [np.nan]))
         print(f"   contrast unknown/{ref}: total {u / r:5.2f}  occupancy {uo / ro:6.2f}")
+    if "above" in g["unknown"]:
+        for f in g["unknown"]["above"]:
+            ua = np.mean(g["unknown"]["above"][f])
+            means = {ref: float(np.mean(g[ref]["above"][f]))
+                     for ref in ("seen_last", "seen_long", "flown") if "above" in g[ref]}
+            cells = ", ".join(f"{ref} {v:.3f} (x{ua / max(v, 1e-9):.1f})"
+                              for ref, v in means.items())
+            print(f"   above a pixel floor of {f} nats: unknown {ua:.3f}; {cells}")
 
 
 def build_plan(scene, profile, args) -> dict:

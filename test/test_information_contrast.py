@@ -17,7 +17,15 @@ import pytest
 import torch
 
 from ap_mapper.config import FORMAT_1_SETTINGS, MapperConfig
-from ap_mapper.information import MODALITIES, render_information
+from ap_mapper.information import (
+    MODALITIES,
+    PixelEntropies,
+    floor_pixels,
+    information_floors,
+    observed_view_poses,
+    render_information,
+)
+from ap_mapper.keyframes import KeyframeStore
 from ap_mapper.synthetic import intrinsics, look_pose, spin_poses, two_rooms
 from ap_mapper.trainer import Trainer
 
@@ -47,8 +55,8 @@ def contrast_config(**kw) -> MapperConfig:
     return MapperConfig(**base)
 
 
-def scores(cfg: MapperConfig) -> dict[str, np.ndarray]:
-    """Information of (DOOR, SEEN) per modality and weighted, after the two batches."""
+def trained(cfg: MapperConfig) -> Trainer:
+    """A trainer after the spin and the last batch."""
     K2 = intrinsics(2 * W, 2 * H, 90.0)
     tr = Trainer(cfg)
     for T in spin_poses([-0.2, 0.0, 1.2], 8, offset=np.pi / 8):
@@ -57,7 +65,13 @@ def scores(cfg: MapperConfig) -> dict[str, np.ndarray]:
     for T in LAST_BATCH:
         tr.add_frame(ROOMS.render(2 * W, 2 * H, K2, T))
     tr.train(LAST_STEPS)
-    info = render_information(tr, np.stack([DOOR, SEEN]), W, H, K)
+    return tr
+
+
+def scores(cfg: MapperConfig, tr: Trainer | None = None, floors=None) -> dict[str, np.ndarray]:
+    """Information of (DOOR, SEEN) per modality and weighted, after the two batches."""
+    tr = tr if tr is not None else trained(cfg)
+    info = render_information(tr, np.stack([DOOR, SEEN]), W, H, K, floors=floors)
     out = {m: info.information(m) for m in MODALITIES}
     out["total"] = sum(WEIGHTS[m] * out[m] for m in MODALITIES)
     return out
@@ -88,3 +102,59 @@ def test_format_1_settings_are_the_old_design():
     assert (cfg.unknown_space, cfg.render_background, cfg.member_hash, cfg.bootstrap) == (
         "grid", False, "shared", "redraw"
     )
+
+
+@pytest.mark.slow
+def test_a_floor_per_pixel_from_trained_views_widens_the_contrast():
+    tr = trained(contrast_config(pixel_floor_quantile=0.8))
+    poses = observed_view_poses(tr, tr.cfg.floor_views)
+    assert len(poses) == 12  # every keyframe: fewer than floor_views
+    floors = information_floors(tr, W, H, K)
+    assert floors.shape == (4,) and bool(torch.all(floors >= 0)) and floors.sum() > 0
+    plain, floored = scores(tr.cfg, tr), scores(tr.cfg, tr, floors)
+    for m in (*MODALITIES, "total"):  # a floor only ever takes information away
+        assert np.all(floored[m] <= plain[m] + 1e-6), m
+    # What the members show on views they were trained on no longer counts: the view just
+    # flown loses most of its information, the doorway keeps most of its own.
+    assert floored["total"][1] < 0.5 * plain["total"][1], (plain, floored)
+    ratio = floored["total"][0] / max(floored["total"][1], 1e-9)
+    assert ratio > 1.5 * plain["total"][0] / plain["total"][1], (plain, floored)
+    # No observed view, or no trainer's keyframes to take them from: no floor.
+    assert information_floors(tr, W, H, K, poses=np.zeros((0, 4, 4))) is None
+    assert observed_view_poses(tr.ensemble, 4) is None
+
+
+def test_floor_pixels_keeps_only_the_information_above_the_floor():
+    marg = torch.tensor([[1.0, 2.0, 0.5]])
+    cond = torch.tensor([[0.5, 0.5, 0.5]])  # information 0.5, 1.5, 0.0
+    maps = PixelEntropies(marg, cond, marg, cond, marg, cond, marg, cond)
+    out = floor_pixels(maps, torch.tensor([1.0, 0.0, 0.25, 2.0]))
+    np.testing.assert_allclose(out.information("rgb"), [[0.0, 0.5, 0.0]])
+    np.testing.assert_allclose(out.information("depth"), [[0.5, 1.5, 0.0]])  # floor 0: as is
+    np.testing.assert_allclose(out.information("semantic"), [[0.25, 1.25, 0.0]])
+    np.testing.assert_allclose(out.information("occupancy"), [[0.0, 0.0, 0.0]])
+    assert torch.equal(out.rgb_marginal, marg)  # the mixture's entropy is unchanged
+    assert floor_pixels(maps, None) is maps
+
+
+def test_keyframe_spread_poses_are_evenly_spread_in_arrival_order():
+    store = KeyframeStore(5, 4, 3, 3, n_members=2)
+    assert store.spread_poses(3).shape == (0, 4, 4)
+    from ap_mapper.keyframes import Frame
+
+    for i in range(7):  # capacity 5: slots are reused, arrival order is not slot order
+        T = np.eye(4)
+        T[0, 3] = float(i)
+        store.add(Frame(np.zeros((3, 4, 3), np.uint8), np.ones((3, 4), np.float32),
+                        np.zeros((3, 4), np.uint16), np.eye(3), T))
+    xs = sorted(store.poses[:5, 0, 3].tolist())
+    got = store.spread_poses(3)[:, 0, 3].tolist()
+    assert got == [xs[0], xs[2], xs[4]]
+    assert len(store.spread_poses(50)) == 5
+
+
+def test_pixel_floor_settings_are_checked():
+    with pytest.raises(Exception, match="pixel_floor_quantile"):
+        contrast_config(pixel_floor_quantile=1.0)
+    with pytest.raises(Exception, match="floor_views"):
+        contrast_config(floor_views=0)

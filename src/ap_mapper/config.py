@@ -168,6 +168,14 @@ class MapperConfig:
     termination threshold be reached."""
     min_depth_var: float = 0.01
     """Observation noise of depth, variance in m^2 (0.1 m sigma); see min_rgb_var."""
+    pixel_floor_quantile: float = 0.0
+    """Per-pixel information floor for planning renders (0 = off): each render request also
+    renders ``floor_views`` stored keyframes (views the members were trained on) on the same
+    model, and per modality this quantile of their per-pixel information is counted as the
+    members' own disagreement: a pixel informs only by what it shows above it
+    (``information.floor_pixels``; docs/design-notes.md "A floor per pixel")."""
+    floor_views: int = 16
+    """Keyframes rendered per request for ``pixel_floor_quantile``."""
     checkpoint_path: str = ""
     """File for checkpoints ('' = no periodic checkpoints, service still needs a path)."""
     checkpoint_period_s: float = 0.0
@@ -234,6 +242,13 @@ class MapperConfig:
             raise MapperError(f"far ({self.far}) must exceed near ({self.near})")
         if self.unknown_closing < 0:
             raise MapperError(f"unknown_closing must be >= 0, got {self.unknown_closing}")
+        if not 0.0 <= float(self.pixel_floor_quantile) < 1.0:
+            raise MapperError(
+                f"pixel_floor_quantile must be in [0, 1) (0 = off), got "
+                f"{self.pixel_floor_quantile}"
+            )
+        if int(self.floor_views) != self.floor_views or self.floor_views < 1:
+            raise MapperError(f"floor_views must be an int >= 1, got {self.floor_views}")
         if self.hash_level_scale < 1.0:
             raise MapperError(f"hash_level_scale must be >= 1, got {self.hash_level_scale}")
         if not self.member_widths or any(w <= 0 for w in self.member_widths):

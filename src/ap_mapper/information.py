@@ -39,6 +39,9 @@ __all__ = [
     "PixelEntropies",
     "ViewInformation",
     "pixel_entropies",
+    "floor_pixels",
+    "information_floors",
+    "observed_view_poses",
     "render_information",
     "view_information",
 ]
@@ -145,12 +148,33 @@ def pixel_entropies(
     return PixelEntropies(rgb_m, rgb_c, depth_m, depth_c, sem_m, sem_c, occ_m, occ_c)
 
 
+def floor_pixels(maps: PixelEntropies, floors: Tensor | None) -> PixelEntropies:
+    """Count up to ``floors[m]`` nats of each pixel's information as the members' own.
+
+    Per modality and pixel the conditional entropy becomes ``conditional + min(I, floor)``
+    (I = marginal - conditional), so what remains as information is ``max(I - floor, 0)``:
+    disagreement no larger than the members show on views they were trained on is model
+    mismatch, not something a new view would tell. ``floors`` None (or all 0) changes nothing.
+    """
+    if floors is None:
+        return maps
+    out = list(maps)
+    for i in range(len(MODALITIES)):
+        f = float(floors[i])
+        if f <= 0:
+            continue
+        marg, cond = out[2 * i], out[2 * i + 1]
+        out[2 * i + 1] = cond + (marg - cond).clamp(max=f)
+    return PixelEntropies(*out)
+
+
 def view_information(
     renders: RenderOutput,
     *,
     keep_maps: bool = False,
     min_rgb_var: float = 1e-4,
     min_depth_var: float = 1e-4,
+    floors: Tensor | None = None,
 ) -> ViewInformation:
     """Per-view entropies from renders of shape (M, B, H, W, ...) (see Ensemble.render_views).
 
@@ -159,11 +183,14 @@ def view_information(
         keep_maps: also return the (B, H, W) per-pixel maps.
         min_rgb_var: variance floor per colour channel.
         min_depth_var: depth variance floor, m^2.
+        floors: (4,) per-pixel information floors per modality (:func:`floor_pixels`).
 
     Returns:
         ViewInformation.
     """
-    maps = pixel_entropies(renders, min_rgb_var=min_rgb_var, min_depth_var=min_depth_var)
+    maps = floor_pixels(
+        pixel_entropies(renders, min_rgb_var=min_rgb_var, min_depth_var=min_depth_var), floors
+    )
     means = [m.flatten(1).mean(dim=1).numpy() for m in maps]
     return ViewInformation(*means, maps=maps if keep_maps else None)
 
@@ -176,6 +203,7 @@ def render_information(
     K: np.ndarray,
     *,
     keep_maps: bool = False,
+    floors: Tensor | None = None,
 ) -> ViewInformation:
     """Render B poses with every member and compute their entropies, cfg.view_batch at a time.
 
@@ -193,6 +221,8 @@ def render_information(
         height: render height, pixels.
         K: (3, 3) intrinsics at that resolution.
         keep_maps: keep per-pixel maps.
+        floors: (4,) per-pixel information floors (:func:`information_floors`), applied to
+            every view alike; None: none.
 
     Returns:
         ViewInformation for the B views.
@@ -208,7 +238,7 @@ def render_information(
         )
         parts.append(view_information(
             renders, keep_maps=keep_maps, min_rgb_var=cfg.min_rgb_var,
-            min_depth_var=cfg.min_depth_var,
+            min_depth_var=cfg.min_depth_var, floors=floors,
         ))
     values = [np.concatenate([getattr(p, f) for p in parts]) for f in ViewInformation._fields[:-1]]
     maps = (
@@ -216,3 +246,45 @@ def render_information(
         if keep_maps else None
     )
     return ViewInformation(*values, maps=maps)
+
+
+def observed_view_poses(trainer_or_snapshot: object, n: int) -> np.ndarray | None:
+    """(<= n, 4, 4) poses of stored keyframes, evenly spread over the store (oldest first).
+
+    Views the members were trained on: what they show there is the floor of disagreement
+    on observed space. A Trainer's own keyframes, a snapshot's trainer's; None for an
+    Ensemble alone or when there are none.
+    """
+    store = getattr(trainer_or_snapshot, "keyframes", None)
+    if store is None:
+        store = getattr(getattr(trainer_or_snapshot, "trainer", None), "keyframes", None)
+    if store is None or n < 1:
+        return None
+    return store.spread_poses(n)
+
+
+def information_floors(
+    trainer_or_snapshot: object,
+    width: int,
+    height: int,
+    K: np.ndarray,
+    poses: np.ndarray | None = None,
+) -> Tensor | None:
+    """(4,) per-pixel floors, one per modality, for :func:`floor_pixels`.
+
+    Each is the cfg.pixel_floor_quantile of the modality's per-pixel information over
+    cfg.floor_views observed views, rendered like the request (same model, size and
+    intrinsics). None when the quantile is 0 (off) or there is no observed view yet
+    (``poses`` default: :func:`observed_view_poses`).
+    """
+    cfg = trainer_or_snapshot.cfg
+    q = float(getattr(cfg, "pixel_floor_quantile", 0.0))
+    if q <= 0:
+        return None
+    if poses is None:
+        poses = observed_view_poses(trainer_or_snapshot, int(cfg.floor_views))
+    if poses is None or len(poses) == 0:
+        return None
+    ref = render_information(trainer_or_snapshot, poses, width, height, K, keep_maps=True)
+    per_pixel = torch.stack([ref.maps.information(m).reshape(-1) for m in MODALITIES])
+    return torch.quantile(per_pixel.float(), q, dim=1).clamp(min=0.0)

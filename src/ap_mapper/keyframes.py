@@ -263,6 +263,16 @@ class KeyframeStore:
                 self.depth[frames, v, u].astype(np.float32), sem,
             )
 
+    def spread_poses(self, n: int) -> np.ndarray:
+        """(min(n, len), 4, 4) poses of keyframes evenly spread in arrival order (copies)."""
+        with self._lock:
+            stored = len(self)
+            if stored == 0 or n < 1:
+                return np.zeros((0, 4, 4))
+            slots = np.argsort(self.order[:stored], kind="stable")
+            pick = slots[np.unique(np.linspace(0, stored - 1, min(n, stored)).round().astype(int))]
+            return self.poses[pick].copy()
+
     def get(self, slot: int) -> Frame:
         """The stored keyframe in a slot (copies, float32 depth)."""
         with self._lock:
