@@ -10,9 +10,12 @@ rate while flying (``camera_rate_hz`` x ``time_scale`` wall frames per second) a
 requests of one planning round (``n_candidates`` x ``n_views`` + 24 reference views) at
 ``render_factor`` x one per planning iteration (``--iteration-s``, 14 s for the default
 profile in docs/benchmarks.md). Prints, every 10 s, the mapper's RSS and counters; at the
-end: render latency percentiles (request stamp to reply), requests answered and dropped,
-frames published / integrated / dropped, and RSS after warm-up vs its range afterwards
-(bounded: within 10 %). Exit status 1 when RSS leaves the 10 % band.
+end: render latency percentiles (request to reply), requests sent / answered / dropped by
+the mapper's reason (invalid, stale, queue full) / unanswered, frames published / received /
+integrated, synchronizer dropped / pending, how fresh the mapper's diagnostics were, every
+RSS sample, and RSS after warm-up vs its range afterwards (bounded: within 10 %). Warm-up
+ends at ``--warmup-s`` or when the keyframe store is full (``max_keyframes``: its growth up
+to there is legitimate), whichever is later. Exit status 1 when RSS leaves the 10 % band.
 """
 
 from __future__ import annotations
@@ -49,6 +52,9 @@ def main(argv: list[str] | None = None) -> int:  # noqa: PLR0915 - one linear sc
     p.add_argument("--warmup-s", type=float, default=60.0, help="RSS reference taken after")
     p.add_argument("--sample-s", type=float, default=10.0)
     p.add_argument("--domain-id", type=int, default=None, help="default: random 101..232")
+    p.add_argument("--mapper-param", action="append", default=[], metavar="NAME=VALUE",
+                   help="override one mapper parameter (YAML value), e.g. "
+                   "malloc_trim_period_s=0; repeatable")
     args = p.parse_args(argv)
     if args.domain_id is None:
         import random
@@ -94,6 +100,13 @@ def main(argv: list[str] | None = None) -> int:  # noqa: PLR0915 - one linear sc
                              n_classes=len(scene.class_names), planner="pi", seed=0,
                              run_dir=tmp)
     params["ap_mapper"]["checkpoint_period_s"] = 0.0
+    for item in args.mapper_param:
+        import yaml
+
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise SystemExit(f"--mapper-param wants NAME=VALUE, got {item!r}")
+        params["ap_mapper"][name.strip()] = yaml.safe_load(value)
     pfile = write_params_file(tmp / "params.yaml", params)
     mapper = subprocess.Popen(
         [sys.executable, "-m", "ap_mapper", "--ros-args", "--params-file", str(pfile)],
@@ -103,7 +116,10 @@ def main(argv: list[str] | None = None) -> int:  # noqa: PLR0915 - one linear sc
     print(f"bench_load: profile {args.profile}, frames {w}x{h} at {frame_hz:.1f} Hz "
           f"({args.frame_factor:g}x), render requests of {n_views} views at {render_hz:.2f} Hz "
           f"({args.render_factor:g}x), {args.minutes:g} min; mapper pid {mapper.pid}, "
-          f"log {tmp / 'mapper.log'}", flush=True)
+          f"log {tmp / 'mapper.log'}; mapper parameters overridden: "
+          f"{args.mapper_param or 'none'}; MALLOC_* environment: "
+          f"{ {k: v for k, v in os.environ.items() if k.startswith('MALLOC_')} or 'none'}",
+          flush=True)
 
     context = rclpy.Context()
     rclpy.init(context=context)
@@ -119,6 +135,7 @@ def main(argv: list[str] | None = None) -> int:  # noqa: PLR0915 - one linear sc
     sent: dict[int, float] = {}
     latencies: list[float] = []
     figures: dict[str, str] = {}
+    diag_times: list[float] = []
 
     def on_reply(msg: PointCloud2) -> None:
         t0 = sent.pop(stamp_to_ns(msg.header.stamp), None)
@@ -126,7 +143,10 @@ def main(argv: list[str] | None = None) -> int:  # noqa: PLR0915 - one linear sc
             latencies.append(time.monotonic() - t0)
 
     def on_diag(msg: DiagnosticArray) -> None:
-        figures.update(diagnostics_to_figures(msg).get("ap_mapper", {}))
+        fig = diagnostics_to_figures(msg).get("ap_mapper")
+        if fig:
+            figures.update(fig)
+            diag_times.append(time.monotonic())
 
     node.create_subscription(PointCloud2, topics.RENDER_INFO, on_reply, qos("reliable"))
     node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diag, qos("reliable"))
@@ -135,6 +155,8 @@ def main(argv: list[str] | None = None) -> int:  # noqa: PLR0915 - one linear sc
     view_poses = poses[rng.integers(len(poses), size=n_views)]
     published = requests = 0
     rss: list[tuple[float, float]] = []
+    full_at: float | None = None
+    max_kf = int(params["ap_mapper"].get("max_keyframes", 500))
     code = 0
     try:
         deadline = time.monotonic() + 120
@@ -166,6 +188,8 @@ def main(argv: list[str] | None = None) -> int:  # noqa: PLR0915 - one linear sc
                 req_pub.publish(matrices_to_pose_array(view_poses, rid, "map"))
                 requests += 1
                 next_req += 1.0 / render_hz
+            if full_at is None and int(figures.get("keyframes", 0)) >= max_kf:
+                full_at = now - t_start
             if now >= next_sample:
                 r = _rss_mib(mapper.pid)
                 rss.append((now - t_start, r))
@@ -178,8 +202,12 @@ def main(argv: list[str] | None = None) -> int:  # noqa: PLR0915 - one linear sc
             if mapper.poll() is not None:
                 raise SystemExit(f"mapper exited with {mapper.returncode}; see its log")
             ex.spin_once(timeout_sec=max(0.0, min(next_frame, next_req) - time.monotonic()))
+        t_run = max(time.monotonic() - t_start, 1e-9)
         grace = time.monotonic() + 10.0  # replies to the last requests
         while sent and time.monotonic() < grace:
+            ex.spin_once(timeout_sec=0.1)
+        last = time.monotonic() + 1.0  # the mapper's counters after the grace period
+        while time.monotonic() < last:
             ex.spin_once(timeout_sec=0.1)
     finally:
         mapper.terminate()
@@ -191,28 +219,53 @@ def main(argv: list[str] | None = None) -> int:  # noqa: PLR0915 - one linear sc
         node.destroy_node()
         context.try_shutdown()
 
-    lat = np.asarray(latencies) * 1e3
+    lat = np.asarray(latencies)
     print("\nbench_load figures (CPU shared with other work: latencies are upper bounds)")
     if len(lat):
         p50, p90, p99 = np.percentile(lat, [50, 90, 99])
-        print(f"  render latency: p50 {p50:.0f} ms, p90 {p90:.0f} ms, p99 {p99:.0f} ms, max "
-              f"{lat.max():.0f} ms ({len(lat)} replies)")
-    unanswered = requests - len(lat)
-    print(f"  render requests: {requests} sent, {len(lat)} answered, {unanswered} dropped or "
-          f"unanswered; mapper dropped_requests {figures.get('dropped_requests', '-')}")
-    print(f"  frames: {published} published ({4 * published} messages), mapper received "
-          f"{figures.get('obs_received', '-')} messages, integrated {figures.get('frames', '-')}"
-          f" frames, keyframes {figures.get('keyframes', '-')} (max "
-          f"{params['ap_mapper'].get('max_keyframes', '-')}), sync dropped "
-          f"{figures.get('obs_dropped', '-')}, pending {figures.get('obs_pending', '-')}")
-    after = [r for t, r in rss if t >= args.warmup_s]
+        print(f"  render latency (request to reply): p50 {p50:.2f} s, p90 {p90:.2f} s, p99 "
+              f"{p99:.2f} s, max {lat.max():.2f} s ({len(lat)} replies); mapper render time "
+              f"mean {figures.get('render_s_mean', '-')} s (snapshot to reply)")
+    else:
+        print("  render latency: no replies")
+    dropped = {k: figures.get(f"dropped_requests_{k}", "-")
+               for k in ("invalid", "stale", "queue_full", "failed")}
+    n_dropped = sum(int(v) for v in dropped.values() if v != "-")
+    print(f"  render requests: {requests} sent at {render_hz:.2f} Hz, mapper received "
+          f"{figures.get('requests_received', '-')}, answered "
+          f"{figures.get('requests_answered', '-')} ({len(lat)} replies here), dropped "
+          f"{n_dropped} (stale {dropped['stale']}, queue full {dropped['queue_full']}, "
+          f"invalid {dropped['invalid']}, failed {dropped['failed']}), queued at the end "
+          f"{figures.get('render_queue', '-')}, unanswered {requests - len(lat) - n_dropped}")
+    received = figures.get("obs_received", "-")
+    frames_rx = int(received) // 4 if received != "-" else "-"
+    print(f"  frames: {published} published at {frame_hz:.1f} Hz ({4 * published} messages), "
+          f"mapper received {received} messages (~{frames_rx} frames), integrated "
+          f"{figures.get('frames', '-')} frames ("
+          f"{int(figures.get('frames', 0)) / t_run:.1f}/s), keyframes "
+          f"{figures.get('keyframes', '-')} of {max_kf} (full at "
+          f"{'-' if full_at is None else f'{full_at:.0f} s'}), sync dropped "
+          f"{figures.get('obs_dropped', '-')}, pending {figures.get('obs_pending', '-')}, "
+          f"frames dropped {figures.get('dropped', '-')}")
+    steps = int(figures.get("train_steps", 0))
+    print(f"  training: {steps} steps in {t_run:.0f} s ({steps / t_run:.2f}/s overall); "
+          f"malloc_arena_max {figures.get('malloc_arena_max', '-')}")
+    if len(diag_times) > 1:
+        gaps = np.diff(diag_times)
+        print(f"  mapper diagnostics: {len(diag_times)} messages, gap p50 {np.median(gaps):.2f}"
+              f" s, max {gaps.max():.2f} s")
+    print("  RSS samples (s: MiB): " + ", ".join(f"{t:.0f}: {r:.1f}" for t, r in rss))
+    warm = max(args.warmup_s, full_at if full_at is not None else 0.0)
+    after = [r for t, r in rss if t >= warm]
     if after:
         ref = after[0]
         dev = max(abs(r - ref) for r in after) / ref * 100
         ok = dev <= 10.0
-        print(f"  RSS after warm-up ({args.warmup_s:.0f} s): {ref:.1f} MiB; range "
-              f"{min(after):.1f}..{max(after):.1f} MiB over {len(after)} samples; max "
-              f"deviation {dev:.1f} % ({'within' if ok else 'OUTSIDE'} 10 %)")
+        print(f"  RSS after warm-up ({warm:.0f} s: --warmup-s {args.warmup_s:.0f}, keyframe "
+              f"store full at {'-' if full_at is None else f'{full_at:.0f} s'}): {ref:.1f} MiB;"
+              f" band {0.9 * ref:.1f}..{1.1 * ref:.1f} MiB; range {min(after):.1f}.."
+              f"{max(after):.1f} MiB over {len(after)} samples; max deviation {dev:.1f} % "
+              f"({'within' if ok else 'OUTSIDE'} 10 %)")
         code = 0 if ok else 1
     else:
         print("  RSS: run longer than the warm-up for the RSS check")

@@ -196,6 +196,10 @@ def node_parameters(
         "checkpoint_path": str(run_dir / "checkpoint.pt"),
         "seed": int(seed),
     }
+    timeout = (profile.get("planner") or {}).get("render_timeout_s")
+    if timeout is not None and "render_max_age_s" not in mapper:
+        # A request older than the planner's timeout has been given up on (and re-sent).
+        mapper["render_max_age_s"] = float(timeout)
     plan = {
         **flatten_parameters(profile["planner"]), **common, "planner": planner, "seed": int(seed)
     }

@@ -70,6 +70,8 @@ def test_node_parameters_fix_scene_bounds_seed_and_planner(tmp_path) -> None:
     # The planner's nested section as dotted ROS parameters; common.flight_height to all.
     assert params["ap_planner"]["timing.cruise_speed"] == 1.0
     assert params["ap_planner"]["sampling.n_candidates"] == 3
+    # The mapper drops requests older than the planner waits for one (tiny: 20 s).
+    assert params["ap_mapper"]["render_max_age_s"] == params["ap_planner"]["render_timeout_s"]
     assert not any(isinstance(v, dict) for v in params["ap_planner"].values())
     assert {params[n]["flight_height"] for n in explore.NODES} == {1.5}
     path = explore.write_params_file(tmp_path / "p.yaml", params)
@@ -255,7 +257,8 @@ def _replay_into_fresh_mapper(bag: Path, run: Path) -> None:
     from launch_scripts.replay import replay
 
     params = yaml.safe_load((run / "params.yaml").read_text())["ap_mapper"]["ros__parameters"]
-    params = {**params, "checkpoint_path": "", "resume": False}
+    # render_max_age_s 0: the request below carries a made-up stamp (1970), not a stale one.
+    params = {**params, "checkpoint_path": "", "resume": False, "render_max_age_s": 0.0}
     context = rclpy.Context()
     rclpy.init(context=context)
     executor = SingleThreadedExecutor(context=context)

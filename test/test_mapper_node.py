@@ -20,6 +20,7 @@ PARAMS = dict(
     hash_log2_table=12, hash_cell_size=0.2, density_hidden=16, head_hidden=8,
     max_keyframes=10, device="cpu", diagnostics_period_s=0.2, publish_period_s=0.3,
     occ_warmup_steps=8, num_threads=1,
+    render_max_age_s=0.0,  # the requests below carry made-up stamps (1970), not stale ones
 )
 
 

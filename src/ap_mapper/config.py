@@ -34,6 +34,26 @@ class MapperConfig:
     """Horizontal field of view used until the first camera_info arrives, degrees."""
     max_views: int = 400
     """Maximum number of poses in one render request; larger requests are dropped."""
+    render_max_age_s: float = 30.0
+    """A render request (views or image) whose stamp is older than this when it would be
+    rendered is dropped, counted and logged instead (the planner has given up on it and
+    re-sent by then): the launcher sets it to the planner's render_timeout_s. 0: never."""
+    render_queue_size: int = 4
+    """Render requests waiting for the render thread; when full the oldest is dropped
+    (counted and logged)."""
+    malloc_arena_max: int = 2
+    """glibc malloc arenas for the process, set at start (mallopt M_ARENA_MAX; the default
+    is 8 per core, and each thread's arena keeps freed memory): 0 leaves glibc's default.
+    Ignored where the C library is not glibc."""
+    malloc_mmap_threshold: int = 262144
+    """Bytes from which a glibc allocation gets its own mapping, returned to the system when
+    freed (mallopt M_MMAP_THRESHOLD). Fixing it turns off glibc's dynamic threshold, which
+    climbs to 32 MiB after the first big free and then keeps the renders' and training's
+    big temporaries in the heap, where RSS swings with them (docs/benchmarks.md, load). 0:
+    glibc's default."""
+    malloc_trim_period_s: float = 10.0
+    """Seconds between malloc_trim(0) calls returning freed heap memory to the system
+    (glibc only; 0: never)."""
     view_batch: int = 5
     """Views rendered together in one chunk (bounds memory; on the CPU small chunks that stay
     in cache render 400 views at 32x24 ~1.5x faster than chunks of 20)."""
@@ -214,7 +234,7 @@ class MapperConfig:
             "image_width", "image_height", "max_views", "view_batch", "max_keyframes",
             "recent_frames", "hash_levels", "hash_features", "density_hidden", "head_hidden",
             "geo_features", "train_rays", "train_samples", "render_samples", "occ_update_every",
-            "occ_update_cells", "observed_stride", "num_threads",
+            "occ_update_cells", "observed_stride", "num_threads", "render_queue_size",
         )
         for name in positive_ints:
             if int(getattr(self, name)) < 1:
@@ -238,6 +258,13 @@ class MapperConfig:
             value = float(getattr(self, name))
             if not (math.isfinite(value) and value > 0):
                 raise MapperError(f"{name} must be a positive number, got {value}")
+        for name in ("render_max_age_s", "malloc_trim_period_s"):
+            value = float(getattr(self, name))
+            if not (math.isfinite(value) and value >= 0):
+                raise MapperError(f"{name} must be a number >= 0, got {value}")
+        for name in ("malloc_arena_max", "malloc_mmap_threshold"):
+            if int(getattr(self, name)) < 0:
+                raise MapperError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.far <= self.near:
             raise MapperError(f"far ({self.far}) must exceed near ({self.near})")
         if self.unknown_closing < 0:

@@ -1,17 +1,24 @@
 """ROS 2 node `ap_mapper`: observations in, online training thread, render replies, maps out.
 
 Callbacks only translate messages (ap_msgs_py) and call the core (Trainer, information,
-freespace); training runs in a plain thread so ingestion and render requests stay responsive.
+freespace). Training runs in a plain thread, and so do renders: a render request is checked
+and queued by its callback (bounded queue, stale requests dropped), and the render thread
+answers it from a :class:`~ap_mapper.snapshot.RenderSnapshot` of the model, so neither
+ingestion, diagnostics, the map publisher nor training waits for a render round.
 """
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
+import functools
 import math
 import os
 import threading
 import time
 from collections import deque
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -34,6 +41,7 @@ from ap_mapper.freespace import (
 )
 from ap_mapper.information import pixel_entropies, render_information
 from ap_mapper.keyframes import Frame
+from ap_mapper.snapshot import RenderSnapshot
 from ap_mapper.trainer import Trainer
 from ap_msgs_py import topics
 from ap_msgs_py.camera import CameraModel, camera_info_to_model, scale_intrinsics
@@ -53,6 +61,67 @@ _KEYS = ("color", "depth", "semantic", "pose")
 _AWAIT_INFO_FRAMES = 10
 """Paired frames held while no camera info has arrived yet; beyond that the oldest is
 dropped (counted and logged)."""
+_DROP_REASONS = ("invalid", "stale", "queue_full", "failed")
+"""Why a render request was dropped (diagnostics ``dropped_requests_<reason>``)."""
+_M_MMAP_THRESHOLD, _M_ARENA_MAX = -3, -8
+"""glibc's mallopt parameter numbers (malloc.h)."""
+
+
+@functools.cache
+def _glibc():
+    """The process's glibc (ctypes), or None where the C library is another one."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        libc.gnu_get_libc_version.restype = ctypes.c_char_p
+        libc.gnu_get_libc_version()
+    except (OSError, AttributeError):
+        return None
+    return libc
+
+
+def tune_malloc(arena_max: int, mmap_threshold: int = 0) -> dict[str, int]:
+    """Set glibc's arena limit and mmap threshold (each 0: left as it is); what was set.
+
+    Threads that start afterwards share ``arena_max`` arenas instead of each taking its own
+    (glibc's default allows 8 per core, and each arena keeps the memory freed into it);
+    allocations of ``mmap_threshold`` bytes or more are mapped on their own and unmapped
+    when freed (a fixed threshold also stops glibc from raising it).
+    """
+    libc = _glibc()
+    done: dict[str, int] = {}
+    if libc is None:
+        return done
+    for name, param, value in (("arena_max", _M_ARENA_MAX, arena_max),
+                               ("mmap_threshold", _M_MMAP_THRESHOLD, mmap_threshold)):
+        if value > 0 and libc.mallopt(param, int(value)):
+            done[name] = int(value)
+    return done
+
+
+def malloc_trim() -> bool:
+    """Return freed heap memory to the system (glibc ``malloc_trim(0)``); False elsewhere."""
+    libc = _glibc()
+    if libc is None:
+        return False
+    libc.malloc_trim(0)
+    return True
+
+
+class RenderJob(NamedTuple):
+    """A render request waiting for the render thread."""
+
+    kind: str
+    """'views' (/mapper/render/views) or 'image' (/mapper/render/image/request)."""
+    rid: str
+    """The request's stamp as text (its id), for logs."""
+    stamp: object
+    """The request's header stamp (builtin_interfaces/Time), echoed in the reply."""
+    stamp_ns: int
+    frame_id: str
+    T: np.ndarray
+    """(B, 4, 4) poses."""
+    received: float
+    """time.monotonic() when the callback queued it."""
 
 
 def observation_to_frame(m: dict, cam: CameraModel) -> Frame:
@@ -93,6 +162,9 @@ class MapperNode(Node):
         super().__init__("ap_mapper", context=context, parameter_overrides=parameter_overrides)
         self.cfg: MapperConfig = declare_config(self, MapperConfig)
         cfg = self.cfg
+        self.malloc_tuning = tune_malloc(cfg.malloc_arena_max, cfg.malloc_mmap_threshold)
+        """What tune_malloc set, before the model and the threads allocate (empty: glibc's
+        defaults, or not glibc)."""
         torch.set_num_threads(cfg.num_threads)
         self.trainer = Trainer(cfg)
         if cfg.resume and os.path.exists(cfg.checkpoint_path):
@@ -112,12 +184,23 @@ class MapperNode(Node):
         moment after the first images, and those frames are not to be lost."""
         self.dropped = 0
         self.dropped_requests = 0
+        self.dropped_by_reason = dict.fromkeys(_DROP_REASONS, 0)
+        """Render requests dropped, by reason (their sum is dropped_requests)."""
+        self.requests_received = 0
+        self.requests_answered = 0
+        self.render_seconds: deque[float] = deque(maxlen=100)
+        """Durations of the last renders (snapshot to reply), seconds."""
         self.obs_received = 0
         """Observation messages (colour, depth, class, pose) handed to the synchronizer."""
         self._drop_lock = threading.Lock()
+        self._queue: deque[RenderJob] = deque()
+        self._queue_cv = threading.Condition()
+        self._rendering: RenderJob | None = None
+        self.snapshot = RenderSnapshot(self.trainer)
         ingest = MutuallyExclusiveCallbackGroup()
         render = MutuallyExclusiveCallbackGroup()
         maps = MutuallyExclusiveCallbackGroup()
+        diag = MutuallyExclusiveCallbackGroup()
         sensor = qos("sensor")
         self.create_subscription(Image, topics.COLOR, lambda m: self._on_obs("color", m),
                                  sensor, callback_group=ingest)
@@ -150,8 +233,11 @@ class MapperNode(Node):
         self.vox_pub = self.create_publisher(PointCloud2, topics.VOXELS, qos("latched"))
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, rel)
         self.create_service(Trigger, topics.SAVE_CHECKPOINT, self._on_save, callback_group=maps)
+        # Own group: diagnostics stay fresh while maps are built or a checkpoint is saved.
         self.create_timer(cfg.diagnostics_period_s, self._publish_diagnostics,
-                          callback_group=maps)
+                          callback_group=diag)
+        if cfg.malloc_trim_period_s > 0 and _glibc() is not None:
+            self.create_timer(cfg.malloc_trim_period_s, malloc_trim, callback_group=diag)
         self.create_timer(cfg.publish_period_s, self._publish_maps, callback_group=maps)
         if cfg.checkpoint_period_s > 0 and cfg.checkpoint_path:
             self.create_timer(cfg.checkpoint_period_s, self._periodic_checkpoint,
@@ -163,6 +249,9 @@ class MapperNode(Node):
                                         daemon=True)
         if cfg.train_enabled:
             self._thread.start()
+        self._render_thread = threading.Thread(target=self._render_loop,
+                                               name="ap_mapper_render", daemon=True)
+        self._render_thread.start()
         self.get_logger().info(
             f"ap_mapper on {self.trainer.device}: {len(cfg.member_widths)} members, bounds "
             f"{cfg.bounds_min}..{cfg.bounds_max}, keyframes {cfg.train_width}x{cfg.train_height}"
@@ -170,10 +259,13 @@ class MapperNode(Node):
 
     # ------------------------------------------------------------------ lifecycle
     def close(self) -> None:
-        """Stop the training thread (called before destroy_node)."""
+        """Stop the training and render threads (called before destroy_node)."""
         self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=10.0)
+        with self._queue_cv:
+            self._queue_cv.notify_all()
+        for thread in (self._thread, self._render_thread):
+            if thread.is_alive():
+                thread.join(timeout=10.0)
 
     def _train_loop(self) -> None:
         torch.set_num_threads(self.cfg.num_threads)
@@ -188,10 +280,12 @@ class MapperNode(Node):
                 self._stop.wait(1.0)
 
     # ------------------------------------------------------------------ ingestion
-    def _drop(self, what: str, why: str, request: bool = False) -> None:
+    def _drop(self, what: str, why: str, request: bool = False,
+              reason: str = "invalid") -> None:
         with self._drop_lock:
             if request:
                 self.dropped_requests += 1
+                self.dropped_by_reason[reason] += 1
             else:
                 self.dropped += 1
         self.get_logger().warning(f"dropped {what}: {why}")
@@ -243,6 +337,8 @@ class MapperNode(Node):
     # ------------------------------------------------------------------ render requests
     def _on_views(self, msg: PoseArray) -> None:
         rid = f"{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}"
+        with self._drop_lock:
+            self.requests_received += 1
         n = len(msg.poses)
         if n == 0 or n > self.cfg.max_views:
             self._drop(f"render request {rid}",
@@ -252,42 +348,112 @@ class MapperNode(Node):
             T = pose_array_to_matrices(msg)
             if not np.all(np.isfinite(T)):
                 raise MapperError("non-finite pose")
-            w, h = self.cfg.render_width, self.cfg.render_height
-            # One request, one model snapshot: training pauses while its views render, so the
-            # planner compares candidates of a round on the same parameters.
-            with self.trainer.lock:
-                info = render_information(
-                    self.trainer, T, w, h, scale_intrinsics(self.camera, w, h)
-                )
         except (MapperError, ValueError) as err:
             self._drop(f"render request {rid}", str(err), request=True)
             return
-        cloud = render_info_to_cloud(
-            RenderInfo(T[:, :3, 3], *info.entropies()),
-            msg.header.stamp, msg.header.frame_id or self.cfg.frame_id,
-        )
-        self.info_pub.publish(cloud)
+        self._enqueue(RenderJob("views", rid, msg.header.stamp, stamp_to_ns(msg.header.stamp),
+                                msg.header.frame_id or self.cfg.frame_id, T, time.monotonic()))
 
     def _on_image(self, msg: PoseStamped) -> None:
         rid = f"{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}"
+        with self._drop_lock:
+            self.requests_received += 1
         try:
             T = pose_stamped_to_matrix(msg)
             if not np.all(np.isfinite(T)):
                 raise MapperError("non-finite pose")
-            w, h = self.cfg.image_width, self.cfg.image_height
-            Ks = scale_intrinsics(self.camera, w, h)
-            r = self.trainer.render_views(T[None], w, h, Ks)
-            r_info = self.trainer.render_views(T[None], w, h, Ks, information=True)
         except (MapperError, ValueError) as err:
             self._drop(f"image request {rid}", str(err), request=True)
             return
+        self._enqueue(RenderJob("image", rid, msg.header.stamp, stamp_to_ns(msg.header.stamp),
+                                msg.header.frame_id or self.cfg.frame_id, T[None],
+                                time.monotonic()))
+
+    def _age_s(self, job: RenderJob) -> float:
+        return (self.get_clock().now().nanoseconds - job.stamp_ns) * 1e-9
+
+    def _drop_if_stale(self, job: RenderJob, when: str) -> bool:
+        """Drop ``job`` (counted, logged) when its stamp is older than cfg.render_max_age_s."""
+        limit = self.cfg.render_max_age_s
+        age = self._age_s(job)
+        if limit <= 0 or age <= limit:
+            return False
+        self._drop(f"{job.kind} request {job.rid}",
+                   f"stale {when}: stamped {age:.1f} s ago, more than render_max_age_s "
+                   f"{limit:g} s (its requester has given up on it)",
+                   request=True, reason="stale")
+        return True
+
+    def _enqueue(self, job: RenderJob) -> None:
+        if self._drop_if_stale(job, "on arrival"):
+            return
+        with self._queue_cv:
+            if len(self._queue) >= self.cfg.render_queue_size:
+                old = self._queue.popleft()
+                self._drop(f"{old.kind} request {old.rid}",
+                           f"render queue full ({self.cfg.render_queue_size} waiting): the "
+                           f"oldest gives way to {job.kind} request {job.rid}",
+                           request=True, reason="queue_full")
+            self._queue.append(job)
+            self._queue_cv.notify()
+
+    def _render_loop(self) -> None:
+        torch.set_num_threads(self.cfg.num_threads)
+        while not self._stop.is_set():
+            with self._queue_cv:
+                while not self._queue and not self._stop.is_set():
+                    self._queue_cv.wait(0.5)
+                if self._stop.is_set():
+                    return
+                job = self._queue.popleft()
+                self._rendering = job
+            try:
+                if not self._drop_if_stale(job, "when its turn came"):
+                    self._serve(job)
+            except Exception as err:  # noqa: BLE001 -- keep answering, report the request
+                if self._stop.is_set():  # shutting down: publishers may be gone
+                    return
+                self._drop(f"{job.kind} request {job.rid}", f"render failed: {err!r}",
+                           request=True, reason="failed")
+            finally:
+                self._rendering = None
+
+    def _serve(self, job: RenderJob) -> None:
+        """Render one request on a fresh snapshot (one round, one model) and publish it."""
+        t0 = time.monotonic()
+        try:
+            self.snapshot.take()
+            if job.kind == "views":
+                self._serve_views(job)
+            else:
+                self._serve_image(job)
+        except (MapperError, ValueError) as err:
+            self._drop(f"{job.kind} request {job.rid}", str(err), request=True)
+            return
+        with self._drop_lock:
+            self.requests_answered += 1
+            self.render_seconds.append(time.monotonic() - t0)
+
+    def _serve_views(self, job: RenderJob) -> None:
+        w, h = self.cfg.render_width, self.cfg.render_height
+        info = render_information(self.snapshot, job.T, w, h, scale_intrinsics(self.camera, w, h))
+        cloud = render_info_to_cloud(
+            RenderInfo(job.T[:, :3, 3], *info.entropies()), job.stamp, job.frame_id
+        )
+        self.info_pub.publish(cloud)
+
+    def _serve_image(self, job: RenderJob) -> None:
+        w, h = self.cfg.image_width, self.cfg.image_height
+        Ks = scale_intrinsics(self.camera, w, h)
+        r = self.snapshot.render_views(job.T, w, h, Ks)
+        r_info = self.snapshot.render_views(job.T, w, h, Ks, information=True)
         ent = pixel_entropies(r_info, min_rgb_var=self.cfg.min_rgb_var,
                               min_depth_var=self.cfg.min_depth_var)
         pi = ent.total_information()[0]
         rgb = (r.rgb.mean(0)[0].clamp(0, 1) * 255 + 0.5).to(torch.uint8).numpy()
         depth = r.depth.mean(0)[0].numpy().astype(np.float32)
         sem = r.semantic.mean(0)[0].argmax(-1).numpy().astype(np.uint16)
-        stamp, frame = msg.header.stamp, msg.header.frame_id or self.cfg.frame_id
+        stamp, frame = job.stamp, job.frame_id
         self.image_pubs["color"].publish(array_to_image(rgb, "rgb8", stamp, frame))
         self.image_pubs["depth"].publish(array_to_image(depth, "32FC1", stamp, frame))
         self.image_pubs["semantic"].publish(array_to_image(sem, "mono16", stamp, frame))
@@ -304,6 +470,8 @@ class MapperNode(Node):
         self._rate_mark = (now, steps)
         stats = self.trainer.last_stats
         sync = self.sync.counters()
+        with self._drop_lock:  # the render thread appends under it
+            secs = list(self.render_seconds)
         figures = {
             "train_steps": steps,
             "steps_since_last_frame": self.trainer.steps_since_last_frame(),
@@ -311,6 +479,16 @@ class MapperNode(Node):
             "keyframes": len(self.trainer.keyframes),
             "dropped": self.dropped,
             "dropped_requests": self.dropped_requests,
+            **{f"dropped_requests_{k}": v for k, v in self.dropped_by_reason.items()},
+            "requests_received": self.requests_received,
+            "requests_answered": self.requests_answered,
+            "render_queue": len(self._queue),
+            "rendering": self._rendering.rid if self._rendering is not None else "",
+            "render_s_last": round(secs[-1], 3) if secs else "",
+            "render_s_mean": round(sum(secs) / len(secs), 3) if secs else "",
+            "snapshot_step": self.snapshot.steps,
+            "malloc_arena_max": self.malloc_tuning.get("arena_max", 0),
+            "malloc_mmap_threshold": self.malloc_tuning.get("mmap_threshold", 0),
             # received = paired + dropped + pending, message by message (test/test_faults.py)
             "obs_received": self.obs_received,
             "obs_paired": len(_KEYS) * sync.matched,
@@ -378,7 +556,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     Returns:
         The exit status.
     """
-    return run_nodes([lambda ctx: MapperNode(context=ctx)], argv=argv)
+    # More executor threads than rclpy's default (one per core): callbacks are short (renders
+    # and training have their own threads), and a map build or checkpoint save in one must
+    # not leave the observation topics without a thread.
+    return run_nodes([lambda ctx: MapperNode(context=ctx)], argv=argv, num_threads=4)
 
 
 __all__ = ["MapperNode", "main", "observation_to_frame", "scale_intrinsics"]

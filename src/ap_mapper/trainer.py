@@ -239,17 +239,25 @@ class Trainer:
         never-observed voxels (a snapshot of the observed grid, closed by
         cfg.unknown_closing) rendered as cfg.unknown_space says.
         """
-        observed = None
-        if information and self.cfg.unknown_space != "grid":
-            with self._obs_lock:
-                key = self.cfg.unknown_closing
-                if self._closed is None or self._closed[0] != key:
-                    self._closed = (key, self.observed.closed(key))
-                observed = self._closed[1]
+        observed = self.information_observed() if information else None
         return self.ensemble.render_views(
             T_world_cam, width, height, K, lock=lambda: self.lock, observed=observed,
             information=information,
         )
+
+    def information_observed(self) -> torch.Tensor | None:
+        """The observed mask the information renders use (closed by cfg.unknown_closing).
+
+        None with cfg.unknown_space 'grid'. The tensor is never written afterwards (a new
+        one replaces it when frames are integrated), so a caller may keep it as a snapshot.
+        """
+        if self.cfg.unknown_space == "grid":
+            return None
+        with self._obs_lock:
+            key = self.cfg.unknown_closing
+            if self._closed is None or self._closed[0] != key:
+                self._closed = (key, self.observed.closed(key))
+            return self._closed[1]
 
     def steps_since_last_frame(self) -> int:
         """Training steps since the newest frame arrived."""
