@@ -68,6 +68,33 @@ def test_snapshot_renders_the_model_of_its_moment_while_training_goes_on() -> No
         assert a.data_ptr() != b.data_ptr() and not a.requires_grad
 
 
+def test_pixel_floors_from_a_snapshot_are_the_trainers() -> None:
+    import dataclasses
+
+    from ap_mapper.information import information_floors, render_information
+    from ap_mapper.keyframes import Frame
+    from ap_mapper.snapshot import RenderSnapshot
+    from ap_mapper.trainer import Trainer
+
+    tr = Trainer(dataclasses.replace(_cfg(), pixel_floor_quantile=0.9, floor_views=3))
+    K = intrinsics(W, H, 90.0)
+    for T in spin_poses([0.0, 0.0, 1.2], 4):
+        f = ROOM.render(W, H, K, T)
+        tr.add_frame(Frame(f.rgb, f.depth, f.semantic, K, T))
+    tr.train(5)
+    snap = RenderSnapshot(tr)
+    snap.take()
+    K8 = intrinsics(8, 6, 90.0)
+    mine, theirs = information_floors(snap, 8, 6, K8), information_floors(tr, 8, 6, K8)
+    np.testing.assert_allclose(mine.numpy(), theirs.numpy(), rtol=1e-5, atol=1e-6)
+    poses = spin_poses([0.0, 0.0, 1.2], 3)
+    plain = render_information(snap, poses, 8, 6, K8)
+    floored = render_information(snap, poses, 8, 6, K8, floors=mine)
+    for m in ("rgb", "depth", "semantic", "occupancy"):
+        assert np.all(floored.information(m) <= plain.information(m) + 1e-6)
+    assert floored.information("rgb").sum() < plain.information("rgb").sum()
+
+
 def test_malloc_helpers_are_safe_to_call() -> None:
     from ap_mapper.node import malloc_trim, tune_malloc
 

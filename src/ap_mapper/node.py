@@ -39,7 +39,7 @@ from ap_mapper.freespace import (
     occupied_voxels,
     planning_obstacles,
 )
-from ap_mapper.information import pixel_entropies, render_information
+from ap_mapper.information import information_floors, pixel_entropies, render_information
 from ap_mapper.keyframes import Frame
 from ap_mapper.snapshot import RenderSnapshot
 from ap_mapper.trainer import Trainer
@@ -197,6 +197,7 @@ class MapperNode(Node):
         self._queue_cv = threading.Condition()
         self._rendering: RenderJob | None = None
         self.snapshot = RenderSnapshot(self.trainer)
+        self.last_floors: list[float] = []
         ingest = MutuallyExclusiveCallbackGroup()
         render = MutuallyExclusiveCallbackGroup()
         maps = MutuallyExclusiveCallbackGroup()
@@ -436,7 +437,13 @@ class MapperNode(Node):
 
     def _serve_views(self, job: RenderJob) -> None:
         w, h = self.cfg.render_width, self.cfg.render_height
-        info = render_information(self.snapshot, job.T, w, h, scale_intrinsics(self.camera, w, h))
+        K = scale_intrinsics(self.camera, w, h)
+        # With pixel_floor_quantile, stored keyframes rendered on the same snapshot set the
+        # per-pixel floor every view of the request is scored above.
+        floors = information_floors(self.snapshot, w, h, K)
+        if floors is not None:
+            self.last_floors = [round(float(f), 4) for f in floors]
+        info = render_information(self.snapshot, job.T, w, h, K, floors=floors)
         cloud = render_info_to_cloud(
             RenderInfo(job.T[:, :3, 3], *info.entropies()), job.stamp, job.frame_id
         )
@@ -487,6 +494,9 @@ class MapperNode(Node):
             "render_s_last": round(secs[-1], 3) if secs else "",
             "render_s_mean": round(sum(secs) / len(secs), 3) if secs else "",
             "snapshot_step": self.snapshot.steps,
+            # Per-pixel information floors of the last request (rgb, depth, semantic,
+            # occupancy; nats), empty when pixel_floor_quantile is off.
+            "pixel_floors": " ".join(f"{f:g}" for f in self.last_floors),
             "malloc_arena_max": self.malloc_tuning.get("arena_max", 0),
             "malloc_mmap_threshold": self.malloc_tuning.get("mmap_threshold", 0),
             # received = paired + dropped + pending, message by message (test/test_faults.py)
