@@ -15,6 +15,7 @@ import time
 import numpy as np
 import torch
 
+from ap_mapper import _native
 from ap_mapper.config import MapperConfig
 from ap_mapper.evaluation import evaluate
 from ap_mapper.information import render_information
@@ -69,15 +70,27 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--quick", action="store_true", help="fewer steps (smoke run)")
+    p.add_argument("--grid-optimizer", choices=("lazy", "dense"), default=None,
+                   help="Adam step of the hash tables (default: the config's)")
+    p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default=None,
+                   help="MLP arithmetic (default: the config's)")
+    p.add_argument("--torch-kernels", action="store_true",
+                   help="the plain-torch hash grid and Adam instead of the compiled kernels")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     W, H = 160, 120
     name, K, (lo, hi), n_cls, train, held = scene_frames(W, H, 16)
+    opts = {k: v for k, v in (("grid_optimizer", args.grid_optimizer),
+                              ("precision", args.precision)) if v is not None}
     cfg = MapperConfig(bounds_min=lo, bounds_max=hi, num_classes=n_cls, train_width=W,
-                       train_height=H, max_keyframes=500, seed=0)
+                       train_height=H, max_keyframes=500, seed=0,
+                       native_kernels=not args.torch_kernels, **opts)
     tr = Trainer(cfg)
+    native = (cfg.native_kernels and tr.device == "cpu"
+              and _native.ops(wait=True) is not None)  # built before the clock starts
     print(f"scene: {name}; bounds {np.round(lo, 2)}..{np.round(hi, 2)}; device {tr.device}; "
-          f"torch threads {torch.get_num_threads()}")
+          f"torch threads {torch.get_num_threads()}; grid optimizer {cfg.grid_optimizer}; "
+          f"bf16 MLPs {tr.ensemble.mixed_precision}; compiled kernels {native}")
     for f in train:
         tr.add_frame(f)
 
@@ -95,12 +108,12 @@ def main(argv: list[str] | None = None) -> int:
               f"{r.rgb_coverage:7.2f}  {r.depth_coverage:9.2f}")
     # steady-state training speed (grid updates included)
     n = 60 if args.quick else 150
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     tr.train(n)
-    dt = time.perf_counter() - t0
+    dt, dc = time.perf_counter() - t0, time.process_time() - c0
     print(f"training: {n / dt:.1f} steps/s at {cfg.train_rays} rays, {len(cfg.member_widths)} "
           f"members together (goal >= 25 on 2 cores, issue 13); {cfg.train_samples} "
-          "samples/ray")
+          f"samples/ray; process CPU {1e3 * dc / n:.0f} ms per step (all threads)")
     occ = [round(float(g.binary.float().mean()), 3) for g in tr.ensemble.grids]
     print(f"occupied voxel fraction per member: {occ}")
 
@@ -113,12 +126,13 @@ def main(argv: list[str] | None = None) -> int:
     ])
     for w, h in ((32, 24), (64, 48)):
         Kr = intrinsics(w, h, 90.0)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         info = render_information(tr, poses, w, h, Kr)
-        dt = time.perf_counter() - t0
+        dt, dc = time.perf_counter() - t0, time.process_time() - c0
         goal = " (goal <= 2 s, issue 13)" if w == 32 else ""
-        print(f"render: 400 views at {w}x{h}: {dt:.2f} s{goal}; mean PI rgb "
-              f"{info.information('rgb').mean():.3f} depth {info.information('depth').mean():.3f}")
+        print(f"render: 400 views at {w}x{h}: {dt:.2f} s{goal} (process CPU {dc:.2f} s); "
+              f"mean PI rgb {info.information('rgb').mean():.3f} "
+              f"depth {info.information('depth').mean():.3f}")
 
     # memory with 500 keyframes at 160x120
     base = train[0]

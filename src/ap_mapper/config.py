@@ -206,6 +206,16 @@ class MapperConfig:
     """Arithmetic of the MLPs: 'fp32', 'bf16' (autocast; hash tables, rendering and the
     optimiser stay fp32) or 'auto' (bf16 on CUDA GPUs that support it and on CPUs with AMX
     bf16 matrix units, where it is ~2x faster; fp32 elsewhere, where bf16 is slower)."""
+    grid_optimizer: str = "dense"
+    """Adam step of the hash tables: 'dense' (torch's Adam over the whole table every step)
+    or 'lazy' (row-sparse: only the rows a step's rays touched are updated, their moments
+    included; the others keep theirs, as torch's SparseAdam). The lazy step costs about half
+    as much CPU, but the rows lose the momentum that keeps moving them between touches, and
+    the mapper benchmark learns slower (docs/benchmarks.md, Session 6)."""
+    native_kernels: bool = True
+    """Use the compiled CPU kernels of the hash grid and the lazy Adam step (built with the
+    system's g++ on first use and cached; same results as the torch path). False, a failed
+    build or the environment variable AP_MAPPER_NATIVE=0: the plain-torch path."""
     num_threads: int = 2
     """torch intra-op threads."""
     device: str = "auto"
@@ -303,6 +313,10 @@ class MapperConfig:
         if self.member_hash not in ("independent", "shared"):
             raise MapperError(
                 f"member_hash must be 'independent' or 'shared', got {self.member_hash!r}"
+            )
+        if self.grid_optimizer not in ("lazy", "dense"):
+            raise MapperError(
+                f"grid_optimizer must be 'lazy' or 'dense', got {self.grid_optimizer!r}"
             )
         if self.bootstrap not in ("fixed", "redraw"):
             raise MapperError(f"bootstrap must be 'fixed' or 'redraw', got {self.bootstrap!r}")

@@ -45,6 +45,7 @@ class Ensemble(nn.Module):
         """Whether the members' MLPs run under bf16 autocast."""
         for member in self.members:
             member.mixed = self.mixed_precision
+            member.encoding.use_native = cfg.native_kernels
         self.grids = nn.ModuleList(
             OccupancyGrid(
                 cfg.bounds_min, cfg.bounds_max, cfg.voxel_size, ref_step=cfg.min_step,

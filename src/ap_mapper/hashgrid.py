@@ -1,4 +1,10 @@
-"""Multi-resolution hash-grid encoding (Instant-NGP) in plain torch, trilinear so continuous."""
+"""Multi-resolution hash-grid encoding (Instant-NGP), trilinear so continuous.
+
+Two implementations with the same results: plain torch (any device), and on the CPU the
+compiled kernels of `_hashgrid.cpp` (ap_mapper._native: one pass per point for the index
+math, weights and gather, one for the backward scatter), used when they build; the
+environment variable AP_MAPPER_NATIVE=0 or `HashGrid.use_native = False` forces torch.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +15,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from ap_mapper import _native
 from ap_mapper.errors import MapperError
 
 _PRIMES = (1, 2654435761, 805459861)
@@ -56,19 +63,22 @@ class _WeightedGather(torch.autograd.Function):
 
     @staticmethod
     def forward(  # noqa: D102
-        ctx, table: Tensor, idx: Tensor, w: Tensor, in_place: bool
+        ctx, table: Tensor, idx: Tensor, w: Tensor, in_place: bool, touched: Tensor | None
     ) -> Tensor:
         ctx.save_for_backward(table, idx, w)
         ctx.in_place = in_place
+        ctx.touched = touched
         return F.embedding_bag(idx, table, per_sample_weights=w, mode="sum")
 
     @staticmethod
     def backward(  # noqa: D102
         ctx, grad_out: Tensor
-    ) -> tuple[Tensor | None, None, Tensor | None, None]:
+    ) -> tuple[Tensor | None, None, Tensor | None, None, None]:
         table, idx, w = ctx.saved_tensors
         grad_table = grad_w = None
         if ctx.needs_input_grad[0]:
+            if ctx.touched is not None:
+                ctx.touched[idx.reshape(-1)] = 1
             f = table.shape[1]
             rows = (grad_out[:, None, :] * w[..., None]).reshape(-1)  # (N * 8 * F,)
             # A 1-D scatter over the flattened table is ~1.5x faster on the CPU than
@@ -86,7 +96,36 @@ class _WeightedGather(torch.autograd.Function):
                 grad_table.view(-1).index_add_(0, flat, rows)
         if ctx.needs_input_grad[2]:
             grad_w = (table[idx] * grad_out[:, None, :]).sum(-1)
-        return grad_table, None, grad_w, None
+        return grad_table, None, grad_w, None, None
+
+
+_NO_ROWS = torch.zeros(0, dtype=torch.uint8)
+
+
+class _NativeEncode(torch.autograd.Function):
+    """The compiled encode (all levels) with the compiled scatter backward (table only)."""
+
+    @staticmethod
+    def forward(ctx, table: Tensor, x: Tensor, grid: HashGrid) -> Tensor:  # noqa: D102
+        out, idx, w = grid._native_encode(x, table, save=True)
+        ctx.save_for_backward(idx, w)
+        ctx.grid = grid
+        ctx.table_shape = table.shape
+        return out
+
+    @staticmethod
+    def backward(ctx, grad_out: Tensor) -> tuple[Tensor | None, None, None]:  # noqa: D102
+        idx, w = ctx.saved_tensors
+        grid = ctx.grid
+        table = grid.table
+        target = table.grad if grid.accumulate_in_place else None
+        grad_table = None
+        if not (target is not None and target.shape == ctx.table_shape
+                and target.is_contiguous() and target.dtype == torch.float32):
+            target = grad_table = torch.zeros(ctx.table_shape, dtype=torch.float32)
+        touched = grid.touched if grid.touched is not None else _NO_ROWS
+        grid._ops.scatter(target, grad_out.contiguous().float(), idx, w, touched)
+        return grad_table, None, None
 
 
 class HashGrid(nn.Module):
@@ -145,6 +184,23 @@ class HashGrid(nn.Module):
         self._dense = dense
         self.accumulate_in_place = False
         """Scatter gradients straight into an existing table.grad (set by the trainer)."""
+        self.touched: Tensor | None = None
+        """(rows,) uint8 on the table's device: the backward sets touched[row] = 1 for every
+        table row it writes (the trainer's row-sparse Adam reads and clears it)."""
+        self.use_native = True
+        """Use the compiled CPU kernels when they are available (else, and off the CPU,
+        the torch path)."""
+        # The compiled kernels' per-level constants, the same float32 values as forward's.
+        self._nat = (
+            torch.tensor(self.offset, dtype=torch.float32),
+            torch.tensor(self._scale, dtype=torch.float32).reshape(n_levels, 3),
+            torch.tensor(self._res, dtype=torch.float32).reshape(n_levels, 3),
+            torch.tensor([
+                (1, r[0] + 1, (r[0] + 1) * (r[1] + 1)) if d else self._primes_i32
+                for r, d in zip(self._res, self._dense, strict=True)
+            ], dtype=torch.int32).reshape(n_levels, 3),
+            torch.tensor(self._dense, dtype=torch.bool),
+        )
         self.table = nn.Parameter(
             torch.empty(n_levels * self.table_size, n_features).uniform_(-init_scale, init_scale)
         )
@@ -163,6 +219,32 @@ class HashGrid(nn.Module):
         Returns:
             (N, n_levels * n_features) features.
         """
+        if self.use_native and x.device.type == "cpu" and self._native_ok(x):
+            if torch.is_grad_enabled() and self.table.requires_grad:
+                return _NativeEncode.apply(self.table, x, self)
+            return self._native_encode(x, self.table, save=False)[0]
+        return self._torch_forward(x)
+
+    @property
+    def _ops(self) -> object | None:
+        return _native.ops()
+
+    def _native_ok(self, x: Tensor) -> bool:
+        return (
+            x.dtype == torch.float32 and self.table.dtype == torch.float32
+            and not (torch.is_grad_enabled() and x.requires_grad)
+            and self.table.is_contiguous() and self._ops is not None
+        )
+
+    def _native_encode(self, x: Tensor, table: Tensor, *, save: bool) -> tuple[Tensor, ...]:
+        shift, scale, res, stride, dense = self._nat
+        return self._ops.encode(
+            x.contiguous(), table.detach(), self.bounds_min, self.extent, shift, scale, res,
+            stride, dense, self.table_size, save,
+        )
+
+    def _torch_forward(self, x: Tensor) -> Tensor:
+        """The plain-torch encoding (any device; differentiable in the points too)."""
         unit = ((x - self.bounds_min) / self.extent).clamp(0.0, 1.0)  # (N, 3)
         n = x.shape[0]
         outs = []
@@ -190,7 +272,7 @@ class HashGrid(nn.Module):
             w = wts[:, 0, :, None, None] * wts[:, 1, None, :, None] * wts[:, 2, None, None, :]
             outs.append(_WeightedGather.apply(
                 self.table, idx.reshape(n, 8) + level * self.table_size, w.reshape(n, 8),
-                self.accumulate_in_place,
+                self.accumulate_in_place, self.touched,
             ))
         return outs[0] if len(outs) == 1 else torch.cat(outs, dim=-1)
 

@@ -14,6 +14,7 @@ from ap_mapper.ensemble import Ensemble
 from ap_mapper.errors import MapperError
 from ap_mapper.keyframes import Frame, KeyframeStore, RayBatch, downsample_frame
 from ap_mapper.occupancy import ObservedGrid
+from ap_mapper.optim import LazyTableAdam
 from ap_mapper.rendering import RenderOutput, pixel_rays
 
 
@@ -56,12 +57,14 @@ class Trainer:
             p for m in self.ensemble.members for n, p in m.named_parameters()
             if not n.startswith("encoding.")
         ]
-        self.optimizer = torch.optim.Adam(
-            [{"params": tables, "lr": cfg.lr_grid}, {"params": others, "lr": cfg.lr_mlp}],
-            betas=(0.9, 0.99), eps=1e-15, fused=True,
-        )
         for m in self.ensemble.members:
             m.encoding.accumulate_in_place = True
+        groups = [{"params": tables, "lr": cfg.lr_grid}, {"params": others, "lr": cfg.lr_mlp}]
+        adam = {"betas": (0.9, 0.99), "eps": 1e-15, "fused": True}
+        self.optimizer = (
+            LazyTableAdam(groups, [m.encoding for m in self.ensemble.members], **adam)
+            if cfg.grid_optimizer == "lazy" else torch.optim.Adam(groups, **adam)
+        )
         self.lock = threading.RLock()
         self._obs_lock = threading.Lock()
         self._closed: tuple[int, torch.Tensor] | None = None

@@ -1,0 +1,324 @@
+// CPU kernels of the mapper's hash grid (ap_mapper.hashgrid) and of the row-sparse Adam step
+// of its tables (ap_mapper.optim). Built and loaded at run time by ap_mapper._native; every
+// kernel has a plain-torch twin that gives the same results (tests: test/test_hashgrid_native.py).
+//
+// Arithmetic is written to repeat the torch path's operation by operation (built with
+// -ffp-contract=off, no fast-math): the lattice coordinates, the corner indices and the
+// trilinear weights are bit-identical; the gather accumulates corner by corner with a fused
+// multiply-add from zero as F.embedding_bag's fbgemm kernel does; the backward scatter adds
+// round(grad * weight) into each row in point-then-corner order, as index_add_ does.
+
+#include <ATen/Parallel.h>
+#include <ATen/core/Tensor.h>
+#include <ATen/ops/empty.h>
+#include <torch/library.h>
+
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <vector>
+
+namespace {
+
+struct Level {
+  float scale[3];
+  float res_m1[3];  // cells per axis minus one, as float (torch: res - 1)
+  int32_t stride[3];  // dense levels: lattice strides; hashed levels: the primes (int32 bits)
+  bool dense;
+};
+
+// Corner indices (global table rows) and trilinear weights of point p at every level.
+inline bool corners(const float* p, const float* lo, const float* ext, const float* shift,
+                    const std::vector<Level>& levels, int64_t table_size, int32_t* idx,
+                    float* w) {
+  float unit[3];
+  for (int a = 0; a < 3; ++a) {
+    float u = (p[a] - lo[a]) / ext[a];
+    if (std::isnan(u)) return false;
+    unit[a] = u < 0.0f ? 0.0f : (u > 1.0f ? 1.0f : u);
+  }
+  const uint32_t mask = static_cast<uint32_t>(table_size - 1);
+  for (size_t l = 0; l < levels.size(); ++l) {
+    const Level& L = levels[l];
+    uint32_t two[3][2];
+    float wt[3][2];
+    for (int a = 0; a < 3; ++a) {
+      float pos = unit[a] * L.scale[a];
+      pos = pos + shift[a];
+      float base = std::floor(pos);
+      base = base < L.res_m1[a] ? base : L.res_m1[a];
+      float frac = pos - base;
+      int32_t b = static_cast<int32_t>(base);
+      // int32 products wrap (two's complement) like the torch path's int32 tensors
+      two[a][0] = static_cast<uint32_t>(b) * static_cast<uint32_t>(L.stride[a]);
+      two[a][1] = static_cast<uint32_t>(b + 1) * static_cast<uint32_t>(L.stride[a]);
+      wt[a][0] = 1.0f - frac;
+      wt[a][1] = frac;
+    }
+    const uint32_t off = static_cast<uint32_t>(l * table_size);
+    int c = 0;
+    for (int i = 0; i < 2; ++i) {
+      for (int j = 0; j < 2; ++j) {
+        const float wij = wt[0][i] * wt[1][j];
+        for (int k = 0; k < 2; ++k, ++c) {
+          uint32_t r;
+          if (L.dense) {
+            r = two[0][i] + two[1][j] + two[2][k];
+          } else {
+            r = (two[0][i] ^ two[1][j] ^ two[2][k]) & mask;
+          }
+          idx[l * 8 + c] = static_cast<int32_t>(r + off);
+          w[l * 8 + c] = wij * wt[2][k];
+        }
+      }
+    }
+  }
+  return true;
+}
+
+std::vector<Level> parse_levels(const at::Tensor& scale, const at::Tensor& res,
+                                const at::Tensor& stride, const at::Tensor& dense) {
+  TORCH_CHECK(scale.dtype() == at::kFloat && scale.dim() == 2 && scale.size(1) == 3,
+              "scale must be (L, 3) float32");
+  TORCH_CHECK(res.dtype() == at::kFloat && res.sizes() == scale.sizes(),
+              "res must be (L, 3) float32");
+  TORCH_CHECK(stride.dtype() == at::kInt && stride.sizes() == scale.sizes(),
+              "stride must be (L, 3) int32");
+  TORCH_CHECK(dense.dtype() == at::kBool && dense.dim() == 1 && dense.size(0) == scale.size(0),
+              "dense must be (L,) bool");
+  auto s = scale.contiguous(), r = res.contiguous(), st = stride.contiguous();
+  auto d = dense.contiguous();
+  std::vector<Level> levels(scale.size(0));
+  for (int64_t l = 0; l < scale.size(0); ++l) {
+    for (int a = 0; a < 3; ++a) {
+      levels[l].scale[a] = s.data_ptr<float>()[l * 3 + a];
+      levels[l].res_m1[a] = r.data_ptr<float>()[l * 3 + a] - 1.0f;
+      levels[l].stride[a] = st.data_ptr<int32_t>()[l * 3 + a];
+    }
+    levels[l].dense = d.data_ptr<bool>()[l];
+  }
+  return levels;
+}
+
+void check_cpu_f32(const at::Tensor& t, const char* name) {
+  TORCH_CHECK(t.device().is_cpu() && t.dtype() == at::kFloat && t.is_contiguous(), name,
+              " must be a contiguous float32 CPU tensor");
+}
+
+// Encode (N, 3) points: (N, L*F) features, and with `save` the (N, L*8) int32 rows and
+// float32 weights the backward needs (else empty tensors).
+std::tuple<at::Tensor, at::Tensor, at::Tensor> encode(
+    const at::Tensor& x, const at::Tensor& table, const at::Tensor& lo, const at::Tensor& ext,
+    const at::Tensor& shift, const at::Tensor& scale, const at::Tensor& res,
+    const at::Tensor& stride, const at::Tensor& dense, int64_t table_size, bool save) {
+  check_cpu_f32(x, "x");
+  check_cpu_f32(table, "table");
+  check_cpu_f32(lo, "bounds_min");
+  check_cpu_f32(ext, "extent");
+  check_cpu_f32(shift, "shift");
+  TORCH_CHECK(x.dim() == 2 && x.size(1) == 3, "x must be (N, 3)");
+  TORCH_CHECK(table_size > 0 && (table_size & (table_size - 1)) == 0,
+              "table_size must be a power of two");
+  auto levels = parse_levels(scale, res, stride, dense);
+  const int64_t n = x.size(0), nl = static_cast<int64_t>(levels.size()), f = table.size(1);
+  TORCH_CHECK(table.dim() == 2 && table.size(0) == nl * table_size, "table must be (L*T, F)");
+  TORCH_CHECK(nl * table_size < (int64_t(1) << 31), "table too large for int32 rows");
+  auto out = at::empty({n, nl * f}, x.options());
+  at::Tensor idx_t = at::empty({save ? n : 0, nl * 8}, x.options().dtype(at::kInt));
+  at::Tensor w_t = at::empty({save ? n : 0, nl * 8}, x.options());
+  const float* px = x.data_ptr<float>();
+  const float* tb = table.data_ptr<float>();
+  const float *plo = lo.data_ptr<float>(), *pext = ext.data_ptr<float>();
+  const float* psh = shift.data_ptr<float>();
+  float* po = out.data_ptr<float>();
+  int32_t* pidx = save ? idx_t.data_ptr<int32_t>() : nullptr;
+  float* pw = save ? w_t.data_ptr<float>() : nullptr;
+  std::atomic<bool> bad{false};
+  // Software-pipelined by one point: the corners of point i are computed and their rows
+  // prefetched before point i - 1 is gathered, so the table's cache misses overlap.
+  at::parallel_for(0, n, 2048, [&](int64_t begin, int64_t end) {
+    std::vector<int32_t> ib(2 * nl * 8);
+    std::vector<float> wb(2 * nl * 8);
+    auto id_of = [&](int64_t i) {
+      return save ? pidx + i * nl * 8 : ib.data() + (i & 1) * nl * 8;
+    };
+    auto w_of = [&](int64_t i) { return save ? pw + i * nl * 8 : wb.data() + (i & 1) * nl * 8; };
+    auto gather = [&](int64_t i) {
+      const int32_t* id = id_of(i);
+      const float* ww = w_of(i);
+      float* o = po + i * nl * f;
+      for (int64_t l = 0; l < nl; ++l) {
+        float* ol = o + l * f;
+        for (int64_t k = 0; k < f; ++k) ol[k] = 0.0f;
+        for (int c = 0; c < 8; ++c) {
+          const float wc = ww[l * 8 + c];
+          const float* row = tb + static_cast<int64_t>(id[l * 8 + c]) * f;
+          for (int64_t k = 0; k < f; ++k) ol[k] = std::fma(wc, row[k], ol[k]);
+        }
+      }
+    };
+    for (int64_t i = begin; i < end; ++i) {
+      int32_t* id = id_of(i);
+      float* ww = w_of(i);
+      if (!corners(px + i * 3, plo, pext, psh, levels, table_size, id, ww)) {
+        bad = true;
+        for (int64_t j = 0; j < nl * 8; ++j) {
+          id[j] = 0;
+          ww[j] = 0.0f;
+        }
+      }
+      for (int64_t j = 0; j < nl * 8; ++j) {
+        __builtin_prefetch(tb + static_cast<int64_t>(id[j]) * f, 0);
+      }
+      if (i > begin) gather(i - 1);
+    }
+    if (end > begin) gather(end - 1);
+  });
+  TORCH_CHECK(!bad.load(), "hash grid: non-finite point coordinates");
+  return {out, idx_t, w_t};
+}
+
+// grad_table[idx[n, j]] += round(grad_out[n, level(j)] * w[n, j]) in (n, j) order per row;
+// with a non-empty uint8 `touched`, touched[row] = 1 for every row written. Threads own
+// row ranges (no atomics, the same order as a serial loop).
+void scatter(at::Tensor grad_table, const at::Tensor& grad_out, const at::Tensor& idx,
+             const at::Tensor& w, at::Tensor touched) {
+  check_cpu_f32(grad_table, "grad_table");
+  check_cpu_f32(grad_out, "grad_out");
+  check_cpu_f32(w, "w");
+  TORCH_CHECK(idx.dtype() == at::kInt && idx.is_contiguous() && idx.sizes() == w.sizes(),
+              "idx must be contiguous int32 of w's shape");
+  const int64_t n = idx.size(0), nj = idx.size(1), f = grad_table.size(1);
+  const int64_t rows = grad_table.size(0);
+  TORCH_CHECK(nj % 8 == 0 && grad_out.size(0) == n && grad_out.size(1) == nj / 8 * f,
+              "grad_out must be (N, L*F)");
+  const bool mark = touched.numel() > 0;
+  if (mark) {
+    TORCH_CHECK(touched.dtype() == at::kByte && touched.is_contiguous() &&
+                    touched.numel() == rows, "touched must be (rows,) uint8");
+  }
+  float* gt = grad_table.data_ptr<float>();
+  const float* go = grad_out.data_ptr<float>();
+  const int32_t* pi = idx.data_ptr<int32_t>();
+  const float* pw = w.data_ptr<float>();
+  uint8_t* pt = mark ? touched.data_ptr<uint8_t>() : nullptr;
+  const int64_t total = n * nj;
+  for (int64_t i = 0; i < total; ++i) {
+    TORCH_CHECK(pi[i] >= 0 && pi[i] < rows, "hash grid: row index out of range");
+  }
+  const int nt = std::max(1, std::min<int>(at::get_num_threads(), n * nj >= 65536 ? 64 : 1));
+  const int64_t span = (rows + nt - 1) / nt;
+  at::parallel_for(0, nt, 1, [&](int64_t t0, int64_t t1) {
+    for (int64_t t = t0; t < t1; ++t) {
+      const int32_t r0 = static_cast<int32_t>(t * span);
+      const int32_t r1 = static_cast<int32_t>(std::min(rows, (t + 1) * span));
+      constexpr int64_t ahead = 16;
+      for (int64_t e = 0; e < total; ++e) {
+        if (e + ahead < total) {
+          const int32_t q = pi[e + ahead];
+          if (q >= r0 && q < r1) __builtin_prefetch(gt + static_cast<int64_t>(q) * f, 1);
+        }
+        const int32_t r = pi[e];
+        if (r < r0 || r >= r1) continue;
+        const int64_t i = e / nj, j = e % nj;
+        const float wj = pw[e];
+        const float* gl = go + i * (nj / 8) * f + (j / 8) * f;
+        float* dst = gt + static_cast<int64_t>(r) * f;
+        for (int64_t k = 0; k < f; ++k) {
+          const float prod = gl[k] * wj;
+          dst[k] = dst[k] + prod;
+        }
+        if (pt) pt[r] = 1;
+      }
+    }
+  });
+}
+
+// Adam on the rows with touched[row] != 0 (then zeroed with their gradients); the same
+// operations as torch's fused CPU Adam (lerp form of the first moment). Returns the rows
+// updated.
+int64_t sparse_adam(at::Tensor param, at::Tensor grad, at::Tensor exp_avg, at::Tensor exp_avg_sq,
+                    at::Tensor touched, double lr, double beta1, double beta2, double eps,
+                    double bias_correction1, double bias_correction2_sqrt) {
+  for (auto* t : {&param, &grad, &exp_avg, &exp_avg_sq}) check_cpu_f32(*t, "adam tensor");
+  TORCH_CHECK(param.sizes() == grad.sizes() && param.sizes() == exp_avg.sizes() &&
+                  param.sizes() == exp_avg_sq.sizes() && param.dim() == 2,
+              "adam tensors must share one (rows, F) shape");
+  const int64_t rows = param.size(0), f = param.size(1);
+  TORCH_CHECK(touched.dtype() == at::kByte && touched.is_contiguous() && touched.numel() == rows,
+              "touched must be (rows,) uint8");
+  float *p = param.data_ptr<float>(), *g = grad.data_ptr<float>();
+  float *m = exp_avg.data_ptr<float>(), *v = exp_avg_sq.data_ptr<float>();
+  uint8_t* tch = touched.data_ptr<uint8_t>();
+  const float w1 = static_cast<float>(1.0 - beta1);
+  const float b1 = static_cast<float>(beta1), b2 = static_cast<float>(beta2);
+  const float c2 = static_cast<float>(1.0 - beta2);
+  const float step_size = static_cast<float>(lr / bias_correction1);
+  const float bc2s = static_cast<float>(bias_correction2_sqrt);
+  const float e = static_cast<float>(eps);
+  const bool small_w = std::fabs(w1) < 0.5f;
+  // The touched rows in ascending order first (a branch-free compaction), then the update
+  // with the rows a few ahead prefetched: the rows are scattered over the table, and a scan
+  // that branches on the mask and waits for each row's misses is several times slower.
+  std::vector<int32_t> list(rows);
+  int64_t count = 0;
+  for (int64_t r = 0; r < rows; ++r) {
+    list[count] = static_cast<int32_t>(r);
+    count += tch[r] != 0;
+  }
+  std::memset(tch, 0, rows);
+  constexpr int64_t ahead = 24;
+  auto update = [&](int64_t k0, int64_t nk) {
+#pragma GCC ivdep
+    for (int64_t k = k0; k < k0 + nk; ++k) {
+      const float gk = g[k];
+      const float mk = m[k];
+      // exp_avg.lerp_(grad, 1 - beta1), as ATen's vectorised lerp
+      const float mn = small_w ? std::fma(w1, gk - mk, mk) : std::fma(w1 - 1.0f, gk - mk, gk);
+      const float vn = v[k] * b2 + c2 * gk * gk;
+      const float denom = std::sqrt(vn) / bc2s + e;
+      m[k] = mn;
+      v[k] = vn;
+      p[k] = p[k] - step_size * mn / denom;
+      g[k] = 0.0f;
+    }
+  };
+  at::parallel_for(0, count, 4096, [&](int64_t begin, int64_t end) {
+    for (int64_t i = begin; i < end; ++i) {
+      if (i + ahead < end) {
+        const int64_t q = static_cast<int64_t>(list[i + ahead]) * f;
+        __builtin_prefetch(p + q, 1);
+        __builtin_prefetch(g + q, 1);
+        __builtin_prefetch(m + q, 1);
+        __builtin_prefetch(v + q, 1);
+      }
+      const int64_t r = list[i];
+      if (f == 8) {
+        update(r * 8, 8);
+      } else {
+        update(r * f, f);
+      }
+    }
+  });
+  (void)b1;
+  return count;
+}
+
+}  // namespace
+
+TORCH_LIBRARY(ap_hashgrid, lib) {
+  lib.def("encode(Tensor x, Tensor table, Tensor lo, Tensor ext, Tensor shift, Tensor scale, "
+          "Tensor res, Tensor stride, Tensor dense, int table_size, bool save) "
+          "-> (Tensor, Tensor, Tensor)");
+  lib.def("scatter(Tensor(a!) grad_table, Tensor grad_out, Tensor idx, Tensor w, "
+          "Tensor(b!) touched) -> ()");
+  lib.def("sparse_adam(Tensor(a!) param, Tensor(b!) grad, Tensor(c!) exp_avg, "
+          "Tensor(d!) exp_avg_sq, Tensor(e!) touched, float lr, float beta1, float beta2, "
+          "float eps, float bias_correction1, float bias_correction2_sqrt) -> int");
+}
+
+TORCH_LIBRARY_IMPL(ap_hashgrid, CPU, lib) {
+  lib.impl("encode", &encode);
+  lib.impl("scatter", &scatter);
+  lib.impl("sparse_adam", &sparse_adam);
+}

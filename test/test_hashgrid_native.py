@@ -1,0 +1,250 @@
+"""The compiled hash-grid kernels and the lazy table Adam against their torch twins."""
+
+from __future__ import annotations
+
+import shutil
+import warnings
+
+import pytest
+import torch
+
+from ap_mapper import _native
+from ap_mapper.hashgrid import HashGrid, member_hash_design
+from ap_mapper.optim import LazyTableAdam
+
+needs_native = pytest.mark.skipif(shutil.which("g++") is None and shutil.which("c++") is None,
+                                  reason="no C++ compiler")
+
+LO, HI = (-0.15, -0.15, -0.1), (4.15, 3.15, 2.92)
+
+# (levels, log2 table, coarsest cell, member of 3 with independent designs)
+DESIGNS = [
+    (1, 19, 0.08, 0),  # one hashed level (the default profile)
+    (1, 19, 0.08, 1),  # other primes, shifted lattice
+    (1, 16, 0.3, 2),  # one dense level, shifted
+    (3, 14, 0.4, 1),  # dense then hashed levels, shifted
+    (2, 12, 0.5, 0),  # two hashed levels
+]
+
+
+def _grid(levels: int, log2: int, cell: float, member: int) -> HashGrid:
+    primes, offset = member_hash_design(member, 3, True)
+    g = HashGrid(LO, HI, n_levels=levels, n_features=8, log2_table=log2, cell_size=cell,
+                 primes=primes, offset=offset)
+    with torch.no_grad():
+        g.table.normal_()
+    return g
+
+
+def _points(n: int = 5000, seed: int = 0) -> torch.Tensor:
+    gen = torch.Generator().manual_seed(seed)
+    lo, hi = torch.tensor(LO), torch.tensor(HI)
+    # some points outside the bounds (clamped), some exactly on them
+    x = torch.rand(n, 3, generator=gen) * (hi - lo + 0.4) + lo - 0.2
+    x[:10] = lo
+    x[10:20] = hi
+    return x
+
+
+@pytest.fixture
+def native_ops():
+    ops = _native.ops(wait=True)
+    if ops is None:
+        pytest.fail("the compiled kernels did not build (g++ is a set-up prerequisite)")
+    return ops
+
+
+def _run(grid: HashGrid, x: torch.Tensor, go: torch.Tensor, native: bool, in_place: bool):
+    grid.use_native = native
+    grid.accumulate_in_place = in_place
+    grid.touched = torch.zeros(grid.table.shape[0], dtype=torch.uint8)
+    grid.table.grad = torch.full_like(grid.table, 0.25) if in_place else None
+    out = grid(x)
+    out.backward(go)
+    with torch.no_grad():
+        plain = grid(x)
+    grad, touched = grid.table.grad, grid.touched
+    grid.table.grad = None
+    return out.detach(), plain, grad, touched
+
+
+@needs_native
+@pytest.mark.parametrize("design", DESIGNS)
+@pytest.mark.parametrize("in_place", [False, True])
+def test_native_matches_torch(design, in_place, native_ops):
+    grid = _grid(*design)
+    x = _points()
+    go = torch.randn(x.shape[0], grid.out_dim, generator=torch.Generator().manual_seed(1))
+    ref = _run(grid, x, go, native=False, in_place=in_place)
+    nat = _run(grid, x, go, native=True, in_place=in_place)
+    assert torch.equal(nat[0], ref[0])  # forward bit for bit
+    assert torch.equal(nat[1], ref[1])  # without autograd too
+    assert torch.equal(ref[0], ref[1])
+    # the backward adds the same products in the same order per row: equal here; the
+    # contract is agreement within float rounding
+    torch.testing.assert_close(nat[2], ref[2], rtol=1e-6, atol=1e-6)
+    assert torch.equal(nat[3], ref[3])  # the same rows marked touched
+    assert int(nat[3].sum()) > 0
+
+
+@needs_native
+def test_native_thread_count_does_not_change_results(native_ops):
+    grid = _grid(3, 14, 0.4, 1)
+    x = _points(20000)
+    go = torch.randn(x.shape[0], grid.out_dim)
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        one = _run(grid, x, go, native=True, in_place=True)
+        torch.set_num_threads(2)
+        two = _run(grid, x, go, native=True, in_place=True)
+    finally:
+        torch.set_num_threads(threads)
+    for a, b in zip(one, two, strict=True):
+        assert torch.equal(a, b)
+
+
+@needs_native
+def test_native_path_used_only_where_it_applies(native_ops, monkeypatch):
+    grid = _grid(1, 14, 0.2, 0)
+    calls = []
+    real = grid._native_encode
+    monkeypatch.setattr(grid, "_native_encode", lambda *a, **k: calls.append(1) or real(*a, **k))
+    x = _points(100)
+    grid(x)
+    assert calls
+    calls.clear()
+    # points that need a gradient, and float64, take the torch path
+    xg = x.clone().requires_grad_(True)
+    grid(xg).sum().backward()
+    assert xg.grad is not None and not calls
+    grid.double()
+    grid(x.double())
+    assert not calls
+
+
+@pytest.mark.parametrize("cached", [False, True])
+def test_failed_build_falls_back_with_one_warning(monkeypatch, tmp_path, cached):
+    def broken(cxx):
+        raise RuntimeError("simulated compiler failure")
+
+    def broken_load(path):
+        raise OSError("simulated load failure")
+
+    monkeypatch.setattr(_native, "_compiler", lambda: "g++")
+    if cached:  # a library in the cache that does not load
+        monkeypatch.setattr(_native, "_library_path", lambda cxx: tmp_path)
+        monkeypatch.setattr(_native, "_load_library", broken_load)
+    else:  # no library in the cache, and the build fails (in the background)
+        monkeypatch.setattr(_native, "_library_path", lambda cxx: tmp_path / "absent.so")
+        monkeypatch.setattr(_native, "_build", broken)
+    _native.reset()
+    try:
+        grid = _grid(1, 14, 0.2, 1)
+        x = _points(500)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            out = grid(x)  # the torch path while the build runs or after it failed
+            assert _native.ops(wait=True) is None
+            out.sum().backward()
+            grid(x)
+            assert _native.ops() is None
+        msgs = [str(w.message) for w in caught]
+        assert len(msgs) == 1, msgs
+        assert "simulated" in msgs[0] and "torch path" in msgs[0]
+        grid.use_native = False
+        assert torch.equal(out.detach(), grid(x).detach())
+    finally:
+        _native.reset()
+
+
+def test_environment_forces_torch_path(monkeypatch):
+    monkeypatch.setenv("AP_MAPPER_NATIVE", "0")
+    _native.reset()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            assert _native.ops() is None
+    finally:
+        monkeypatch.delenv("AP_MAPPER_NATIVE")
+        _native.reset()
+
+
+def _adam_case(native: bool, steps: int = 4):
+    torch.manual_seed(0)
+    grid = _grid(1, 12, 0.5, 0)
+    grid.use_native = native
+    head = torch.nn.Linear(8, 1)
+    opt = LazyTableAdam(
+        [{"params": [grid.table], "lr": 1e-2}, {"params": head.parameters(), "lr": 2e-3}],
+        [grid], betas=(0.9, 0.99), eps=1e-15, fused=True,
+    )
+    start = grid.table.detach().clone()
+    gen = torch.Generator().manual_seed(3)
+    touched_any = torch.zeros(grid.table.shape[0], dtype=torch.bool)
+    for _ in range(steps):
+        x = torch.rand(64, 3, generator=gen) * 2.0
+        head(grid(x)).square().mean().backward()
+        touched_any |= grid.touched.bool()
+        opt.step()
+        opt.zero_grad(set_to_none=False)
+    return grid, head, opt, start, touched_any
+
+
+@pytest.mark.parametrize("native", [False, pytest.param(True, marks=needs_native)])
+def test_lazy_adam_updates_only_touched_rows(native):
+    if native and _native.ops(wait=True) is None:
+        pytest.fail("the compiled kernels did not build")
+    grid, _, opt, start, touched = _adam_case(native)
+    moved = (grid.table.detach() != start).any(dim=1)
+    assert moved.any()
+    assert not moved[~touched].any()  # rows never touched keep their values
+    assert int(grid.touched.sum()) == 0  # cleared by the step
+    assert torch.count_nonzero(grid.table.grad) == 0  # and their gradients zeroed
+    assert set(opt.state[grid.table]) == {"step", "exp_avg", "exp_avg_sq"}
+    assert float(opt.state[grid.table]["step"]) == 4
+
+
+@needs_native
+def test_lazy_adam_native_matches_torch(native_ops):
+    a = _adam_case(native=False)
+    b = _adam_case(native=True)
+    torch.testing.assert_close(a[0].table, b[0].table, rtol=1e-5, atol=1e-7)
+    for k in ("exp_avg", "exp_avg_sq"):
+        torch.testing.assert_close(a[2].state[a[0].table][k], b[2].state[b[0].table][k],
+                                   rtol=1e-5, atol=1e-9)
+    torch.testing.assert_close(a[1].weight, b[1].weight)
+
+
+def test_lazy_adam_first_step_equals_dense():
+    """On the first step dense Adam leaves rows with zero gradient where they are too."""
+    torch.manual_seed(0)
+    grids = [_grid(1, 12, 0.5, 0) for _ in range(2)]
+    grids[1].load_state_dict(grids[0].state_dict())
+    x = torch.rand(64, 3) * 2.0
+    lazy = LazyTableAdam([grids[0].table], [grids[0]], lr=1e-2, betas=(0.9, 0.99), eps=1e-15)
+    dense = torch.optim.Adam([grids[1].table], lr=1e-2, betas=(0.9, 0.99), eps=1e-15,
+                             fused=True)
+    for g, opt in zip(grids, (lazy, dense), strict=True):
+        g(x).square().sum().backward()
+        opt.step()
+    torch.testing.assert_close(grids[0].table, grids[1].table, rtol=1e-6, atol=1e-8)
+
+
+def test_trainer_optimizer_choice_and_checkpoint_layout():
+    from ap_mapper.config import MapperConfig
+    from ap_mapper.trainer import Trainer
+
+    cfg = dict(bounds_min=(-1, -1, 0), bounds_max=(1, 1, 1), hash_log2_table=12,
+               density_hidden=16, head_hidden=8, device="cpu")
+    lazy = Trainer(MapperConfig(grid_optimizer="lazy", **cfg))
+    dense = Trainer(MapperConfig(**cfg))  # the default
+    assert isinstance(lazy.optimizer, LazyTableAdam)
+    assert not isinstance(dense.optimizer, LazyTableAdam)
+    assert all(m.encoding.touched is not None for m in lazy.ensemble.members)
+    # the same state layout: a lazy optimizer's state loads into a dense one
+    dense.optimizer.load_state_dict(lazy.optimizer.state_dict())
+    with pytest.raises(Exception, match="grid_optimizer"):
+        MapperConfig(grid_optimizer="sparse", **cfg)
+    off = Trainer(MapperConfig(native_kernels=False, **cfg))
+    assert not any(m.encoding.use_native for m in off.ensemble.members)
