@@ -38,6 +38,11 @@ class MapperConfig:
     """A render request (views or image) whose stamp is older than this when it would be
     rendered is dropped, counted and logged instead (the planner has given up on it and
     re-sent by then): the launcher sets it to the planner's render_timeout_s. 0: never."""
+    obs_queue_depth: int = 50
+    """Depth of the four observation subscriptions (reliable, keep last): observations are
+    the training data, and a reader queue of the usual 10 overflows, losing a frame uncounted
+    in DDS, when ingestion stalls for 10 frame periods (0.6 s at the tiny profile's rate; a
+    resumed run lost one that way under load). 50 frames of the default profile are ~8 MB."""
     render_queue_size: int = 4
     """Render requests waiting for the render thread; when full the oldest is dropped
     (counted and logged)."""
@@ -245,6 +250,7 @@ class MapperConfig:
             "recent_frames", "hash_levels", "hash_features", "density_hidden", "head_hidden",
             "geo_features", "train_rays", "train_samples", "render_samples", "occ_update_every",
             "occ_update_cells", "observed_stride", "num_threads", "render_queue_size",
+            "obs_queue_depth",
         )
         for name in positive_ints:
             if int(getattr(self, name)) < 1:

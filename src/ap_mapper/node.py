@@ -202,7 +202,7 @@ class MapperNode(Node):
         render = MutuallyExclusiveCallbackGroup()
         maps = MutuallyExclusiveCallbackGroup()
         diag = MutuallyExclusiveCallbackGroup()
-        sensor = qos("sensor")
+        sensor = qos("sensor", depth=self.cfg.obs_queue_depth)
         self.create_subscription(Image, topics.COLOR, lambda m: self._on_obs("color", m),
                                  sensor, callback_group=ingest)
         self.create_subscription(Image, topics.DEPTH, lambda m: self._on_obs("depth", m),
