@@ -248,3 +248,13 @@ def test_trainer_optimizer_choice_and_checkpoint_layout():
         MapperConfig(grid_optimizer="sparse", **cfg)
     off = Trainer(MapperConfig(native_kernels=False, **cfg))
     assert not any(m.encoding.use_native for m in off.ensemble.members)
+
+
+def test_lazy_adam_refuses_adam_variants_it_does_not_implement():
+    from ap_mapper.errors import MapperError
+
+    grid = _grid(1, 12, 0.5, 0)
+    opt = LazyTableAdam([grid.table], [grid], lr=1e-2, weight_decay=0.1)
+    grid(torch.rand(16, 3)).square().sum().backward()
+    with pytest.raises(MapperError, match="plain Adam only"):
+        opt.step()

@@ -22,6 +22,7 @@ import torch
 from torch import Tensor
 
 from ap_mapper import _native
+from ap_mapper.errors import MapperError
 from ap_mapper.hashgrid import HashGrid
 
 
@@ -95,7 +96,10 @@ class LazyTableAdam(torch.optim.Adam):
 
     def _sparse_step(self, p: Tensor, grid: HashGrid, group: dict) -> int:
         if group.get("maximize") or group.get("amsgrad") or group.get("weight_decay"):
-            raise NotImplementedError("lazy table Adam supports plain Adam only")
+            raise MapperError(
+                "grid_optimizer 'lazy' supports plain Adam only (no maximize, amsgrad or "
+                "weight_decay); use grid_optimizer 'dense'"
+            )
         state = self.state[p]
         if len(state) == 0:
             fused = bool(group.get("fused")) or bool(group.get("capturable"))
