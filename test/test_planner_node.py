@@ -378,3 +378,22 @@ def test_wait_counts_flight_counts_the_steps_trained_during_the_flight(ros_ctx):
     assert not spin_until(ex, lambda: len(sim.trajectories) >= 3, 1.5)
     mapper.total = 215
     assert spin_until(ex, lambda: len(sim.trajectories) >= 3, 20.0)
+
+
+def test_wait_counts_flight_falls_back_when_the_mapper_total_went_back(ros_ctx):
+    from ap_msgs_py.runtime import spin_until
+
+    planner, helper, ex = _setup(ros_ctx, wait_train_steps=50, wait_counts_flight=True)
+    sim = FakeSim(helper, auto_succeed=False)
+    mapper = FakeMapper(helper)
+    mapper.steps, mapper.total = 100, 500
+    assert spin_until(ex, lambda: len(sim.trajectories) >= 1, 20.0)
+    spin_until(ex, lambda: planner._steps_published == 500, 2.0)
+    # A restarted mapper reports fewer steps in all than when the trajectory was sent: the
+    # count from the trajectory's start is meaningless, the steps since its last frame decide.
+    mapper.steps, mapper.total = 10, 20
+    spin_until(ex, lambda: planner.mapper_total_steps == 20, 2.0)
+    sim.succeed(sim.trajectories[0][0])
+    assert not spin_until(ex, lambda: len(sim.trajectories) >= 2, 1.5)
+    mapper.steps = 60
+    assert spin_until(ex, lambda: len(sim.trajectories) >= 2, 20.0)

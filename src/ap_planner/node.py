@@ -113,7 +113,7 @@ class PlannerNode(Node):
         self.mapper_total_steps: int | None = None
         """The mapper's last reported train steps in all."""
         self.mapper_steps_time_ns = 0
-        self._steps_published = 0  # mapper_total_steps when the trajectory was sent
+        self._steps_published: int | None = 0  # mapper_total_steps when the trajectory was sent
         self._steps_sim_done = 0  # ... and when its flight ended
         self.grid = None
         self.body = None
@@ -324,8 +324,12 @@ class PlannerNode(Node):
         if needed > 0:
             if self.mapper_steps is None or self.mapper_steps_time_ns < self.sim_done_time_ns:
                 return False
+            # Counted from the trajectory's start only when both counts are known and the
+            # mapper's total has not gone back (a restarted mapper counts from its checkpoint
+            # or 0): otherwise the steps since the last frame decide, as without the option.
             if (self.config.wait_counts_flight and self.iteration > 0
-                    and self.mapper_total_steps is not None):
+                    and self.mapper_total_steps is not None and self._steps_published is not None
+                    and self.mapper_total_steps >= self._steps_published):
                 return self.mapper_total_steps - self._steps_published >= needed
             if self.mapper_steps < needed:
                 return False
@@ -339,7 +343,9 @@ class PlannerNode(Node):
         self.timing["flight_s"] = self._t_sim_done - self._t_published
         # Steps trained while the frames of the flight arrived, and while the planner waited.
         now_steps = self.mapper_total_steps or 0
-        self.timing["flight_steps"] = float(max(0, self._steps_sim_done - self._steps_published))
+        sent = self._steps_published
+        flight = self._steps_sim_done - sent if sent is not None else 0
+        self.timing["flight_steps"] = float(max(0, flight))
         self.timing["wait_steps"] = float(max(0, now_steps - self._steps_sim_done))
         self._plan_compute_s = 0.0
         try:
@@ -422,7 +428,7 @@ class PlannerNode(Node):
             return
         self.state = "waiting"
         self._t_published = time.monotonic()
-        self._steps_published = self.mapper_total_steps or 0
+        self._steps_published = self.mapper_total_steps  # None: not known yet
         self.status_deadline = (
             self._t_published + rec.trajectory.duration + self.config.status_timeout_s
         )
