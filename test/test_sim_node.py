@@ -184,6 +184,7 @@ def test_bad_scene_fails_with_a_clear_error(ros_ctx, tmp_path):
 def test_initial_spin_waits_for_the_named_subscriber(ros_ctx):
     import time
 
+    from geometry_msgs.msg import PoseStamped
     from rclpy.node import Node
     from sensor_msgs.msg import Image
 
@@ -197,8 +198,26 @@ def test_initial_spin_waits_for_the_named_subscriber(ros_ctx):
                                   wait_for_subscribers_s=30.0)
     assert not spin_until(executor, lambda: len(got["color"]) > 0, 1.5)
     late = Node("late_mapper", context=context)
-    late.create_subscription(Image, topics.COLOR, lambda m: None, qos("sensor"))
+    late_got: dict[str, list] = {"color": [], "depth": [], "semantic": [], "pose": []}
+    for key, cls, name in (("color", Image, topics.COLOR), ("depth", Image, topics.DEPTH)):
+        late.create_subscription(cls, name, lambda m, k=key: late_got[k].append(m),
+                                 qos("sensor", depth=200))
     executor.add_node(late)
+    # Colour and depth only: the sim waits for the node on all four observation topics.
+    assert not spin_until(executor, lambda: len(got["color"]) > 0, 1.5)
+    late.create_subscription(Image, topics.SEMANTIC,
+                             lambda m: late_got["semantic"].append(m), qos("sensor", depth=200))
+    late.create_subscription(PoseStamped, topics.CAMERA_POSE,
+                             lambda m: late_got["pose"].append(m), qos("sensor", depth=200))
+    # A transient-local reader can never match the volatile writer: it is not waited for.
+    late.create_subscription(Image, topics.COLOR, lambda m: None, qos("latched"))
     t0 = time.monotonic()
     assert spin_until(executor, lambda: (0, STATUS_SUCCEEDED) in _statuses(got), 20.0)
     assert got["color"] and time.monotonic() - t0 < 15.0
+    assert sim._compatible_readers(topics.COLOR) == 2  # the probe's and late_mapper's
+    assert sim.pub_color.get_subscription_count() == 2
+    # Its readers were matched before the first frame: it received every frame of the spin.
+    assert spin_until(executor, lambda: all(len(late_got[k]) == len(got["color"])
+                                            for k in late_got), 5.0)
+    mine, probe_s = _frames_by_stamp(late_got), _frames_by_stamp(got)
+    assert all(mine[k].keys() == probe_s[k].keys() for k in late_got)

@@ -38,15 +38,18 @@ class SimConfig:
     spin_duration_s: float = 8.0
     """Duration of the initial full turn in place, simulated seconds (0: no spin)."""
     wait_for_subscribers_s: float = 60.0
-    """Before the initial spin, wait up to this long (wall seconds) for a colour subscriber.
-    A mapper restoring a checkpoint on a loaded machine can take tens of seconds to subscribe,
-    and every frame published before it does is lost to it (the recorder still has it)."""
+    """Before the initial spin, wait up to this long (wall seconds) for the subscriber, and
+    for every reader of the observation topics to be matched. A mapper restoring a checkpoint
+    on a loaded machine can take tens of seconds to subscribe, and every frame published
+    before its readers are matched is lost to it (the recorder still has it)."""
     wait_for_node: str = "ap_mapper"
-    """The colour subscriber to wait for: a node name, or "" for any subscriber (a recorder
-    or viewer that subscribes first would otherwise start the spin before the mapper is up)."""
+    """The subscriber to wait for, on colour, depth, class and pose: a node name, or "" for
+    any colour subscriber (a recorder or viewer that subscribes first would otherwise start
+    the spin before the mapper is up)."""
     wait_for_topic: str = ""
-    """The topic on which to look for ``wait_for_node``'s subscription ("": the colour topic).
-    A mapper whose colour is remapped (behind a fault proxy) subscribes elsewhere."""
+    """The one topic on which to look for ``wait_for_node``'s subscription ("": all four
+    observation topics). A mapper whose colour is remapped (behind a fault proxy) subscribes
+    elsewhere."""
     publish_ground_truth: bool = True
     """Publish the ground-truth objects (latched MarkerArray)."""
     start_tolerance: float = 0.3

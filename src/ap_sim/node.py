@@ -241,13 +241,40 @@ class SimNode(Node):
         self._start(plan, traj_id, "flying")
 
     def _subscriber_ready(self) -> bool:
-        if not self.config.wait_for_node:
-            return self.count_subscribers(topics.COLOR) > 0
-        return any(
-            info.node_name == self.config.wait_for_node
-            for info in self.get_subscriptions_info_by_topic(
-                self.config.wait_for_topic or topics.COLOR)
-        )
+        """Whether the awaited subscriber is there and every known reader of a frame is matched.
+
+        The graph shows a subscription (``ros_discovery_info``) before the publisher's DDS
+        writer has matched its reader, and a sample written before the match never reaches
+        that reader: so besides the awaited node (on all four observation topics, or on
+        ``wait_for_topic`` when the launcher moved its colour), each observation publisher
+        must have matched at least as many readers as the graph lists on its topic.
+        """
+        cfg = self.config
+        observation = {topics.COLOR: self.pub_color, topics.DEPTH: self.pub_depth,
+                       topics.SEMANTIC: self.pub_semantic, topics.CAMERA_POSE: self.pub_pose}
+        awaited = [cfg.wait_for_topic] if cfg.wait_for_topic else list(observation)
+        if not cfg.wait_for_node:
+            awaited = awaited[:1]
+        for topic in awaited:
+            infos = self.get_subscriptions_info_by_topic(topic)
+            if not any(not cfg.wait_for_node or i.node_name == cfg.wait_for_node
+                       for i in infos):
+                return False
+        return all(pub.get_subscription_count() >= self._compatible_readers(topic)
+                   for topic, pub in observation.items())
+
+    def _compatible_readers(self, topic: str) -> int:
+        """Readers the graph lists on ``topic`` that a reliable, volatile writer can match.
+
+        Every reliability matches a reliable writer; a reader asking for transient-local
+        durability never matches a volatile one, so it is not waited for. (rclpy's
+        ``qos_check_compatible`` cannot be used on graph profiles: they report an infinite
+        deadline where a created publisher reports 0, which it calls incompatible.)
+        """
+        from rclpy.qos import DurabilityPolicy
+
+        return sum(info.qos_profile.durability != DurabilityPolicy.TRANSIENT_LOCAL
+                   for info in self.get_subscriptions_info_by_topic(topic))
 
     def _tick(self) -> None:
         cfg = self.config
@@ -258,9 +285,9 @@ class SimNode(Node):
                 return
             if not ready:
                 self.get_logger().warning(
-                    f"no colour subscriber {cfg.wait_for_node or ''} after "
-                    f"{cfg.wait_for_subscribers_s:.0f} s: starting anyway; frames published "
-                    "before it subscribes are lost to it"
+                    f"no subscriber {cfg.wait_for_node or ''} matched on the observation "
+                    f"topics after {cfg.wait_for_subscribers_s:.0f} s: starting anyway; frames "
+                    "published before it subscribes are lost to it"
                 )
             if cfg.spin_duration_s > 0:
                 states = spin_states(self.position, self.yaw, cfg.spin_duration_s)
