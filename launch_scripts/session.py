@@ -21,12 +21,13 @@ from launch_scripts.supervisor import Supervisor
 __all__ = ["STOP_REASONS", "ExplorationSession", "Outcome"]
 
 STOP_REASONS = (
-    "rule", "distance_budget", "wall_budget", "max_iterations", "stuck", "node_died",
-    "interrupted",
+    "rule", "distance_budget", "wall_budget", "max_iterations", "stuck", "stalled",
+    "node_died", "interrupted",
 )
 """Why a run's exploration ended: the planner's termination rule; the distance or wall-time
 budget; the iteration limit (launcher's or planner's); the planner found no way to make
-progress; a node died (or never came up); the user interrupted it."""
+progress; the planner waited to plan without progress (e.g. a mapper without frames never
+trained); a node died (or never came up); the user interrupted it."""
 
 _PACKAGES = {"ap_sim": "ap_sim", "ap_mapper": "ap_mapper", "ap_planner": "ap_planner"}
 _BRIDGE = "foxglove_bridge"
@@ -405,6 +406,8 @@ _PLANNER_STOPS = {
     "threshold; frontier: no reachable frontier left)",
     "stuck": "planner stuck: no progress for several iterations and no goal left to try",
     "max_iterations": "planner reached its iteration limit",
+    "stalled": "planner stalled: what it waited for to plan (odometry, occupancy, the "
+    "mapper's training) made no progress for wait_stall_limit x wait_stall_s (see its log)",
 }
 
 

@@ -397,3 +397,38 @@ def test_wait_counts_flight_falls_back_when_the_mapper_total_went_back(ros_ctx):
     assert not spin_until(ex, lambda: len(sim.trajectories) >= 2, 1.5)
     mapper.steps = 60
     assert spin_until(ex, lambda: len(sim.trajectories) >= 2, 20.0)
+
+
+def test_a_wait_without_progress_warns_then_ends_the_exploration_as_stalled(ros_ctx):
+    from ap_msgs_py.runtime import spin_until
+
+    planner, helper, ex = _setup(ros_ctx, wait_train_steps=50, wait_stall_s=0.4,
+                                 wait_stall_limit=3)
+    FakeSim(helper)
+    mapper = FakeMapper(helper)
+    mapper.steps, mapper.total = 10, 10  # a mapper that trained a little, then stopped
+    assert spin_until(ex, lambda: planner.stalls >= 1 and not planner.terminated, 5.0)
+    assert "mapper's training (10 of 50 steps" in planner._waiting_for()
+    assert spin_until(ex, lambda: any(int(d["stall_warnings"]) >= 1
+                                      for d in mapper.planner_diag), 3.0)
+    # Progress (a new step count) resets the count of warnings in a row.
+    mapper.steps, mapper.total = 20, 20
+    assert spin_until(ex, lambda: planner._stall[2] == 0, 3.0)
+    assert not planner.terminated
+    assert spin_until(ex, lambda: planner.terminated, 5.0)
+    assert planner.stop_reason == "stalled" and planner.state == "terminated"
+    assert planner.stalls >= 4  # 1+ before the progress, 3 in a row after it
+    assert spin_until(ex, lambda: any(d["stop_reason"] == "stalled"
+                                      for d in mapper.planner_diag), 3.0)
+
+
+def test_a_flight_is_not_a_stall(ros_ctx):
+    from ap_msgs_py.runtime import spin_until
+
+    planner, helper, ex = _setup(ros_ctx, wait_stall_s=0.2, wait_stall_limit=1)
+    sim = FakeSim(helper, auto_succeed=False)
+    mapper = FakeMapper(helper)
+    assert spin_until(ex, lambda: len(sim.trajectories) >= 1, 20.0)
+    mapper.total = 5  # the mapper's count stands still during the flight
+    assert not spin_until(ex, lambda: planner.terminated, 1.5)
+    assert planner._waiting_for() == "" and planner.stalls == 0

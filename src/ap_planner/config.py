@@ -450,6 +450,15 @@ class PlannerConfig:
     that many steps since the trajectory was sent (and one mapper report after its end), not
     since the last frame. The same training per iteration with less waiting where the mapper
     trains while frames arrive (the paper profile: 2000 steps per iteration)."""
+    wait_stall_s: float = 60.0
+    """While the planner waits to plan (for the odometry, the occupancy slice or the mapper's
+    training), seconds without progress in what it waits for (a first message, a new mapper
+    step count) before it warns in the log and on /diagnostics; repeated every as many
+    seconds."""
+    wait_stall_limit: int = 5
+    """Warnings of :attr:`wait_stall_s` in a row after which the exploration ends with stop
+    reason ``stalled`` (0 = warn for ever). The default ends it after 5 minutes in which,
+    e.g., a mapper that received no frame never trained."""
     render_timeout_s: float = 10.0
     """Time to wait for a render reply, s."""
     render_retries: int = 2
@@ -485,6 +494,7 @@ class PlannerConfig:
             "PlannerConfig",
             render_timeout_s=self.render_timeout_s,
             status_timeout_s=self.status_timeout_s,
+            wait_stall_s=self.wait_stall_s,
             sample_rate=self.sample_rate,
             tick_period_s=self.tick_period_s,
         )
@@ -492,7 +502,8 @@ class PlannerConfig:
             raise PlannerError(
                 f"PlannerConfig.flight_height must be finite, got {self.flight_height!r}"
             )
-        counts = ("wait_train_steps", "initial_train_steps", "render_retries", "max_iterations")
+        counts = ("wait_train_steps", "initial_train_steps", "render_retries", "max_iterations",
+                  "wait_stall_limit")
         if int(self.views_per_request) != self.views_per_request or self.views_per_request < 1:
             raise PlannerError(
                 f"PlannerConfig.views_per_request must be an int >= 1, got "

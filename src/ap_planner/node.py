@@ -128,6 +128,10 @@ class PlannerNode(Node):
         """Monotonic time by which the expected trajectory's terminal status must come."""
         self.terminated = False
         self._last_id = 0
+        self._stall: tuple[Any, float, int] = (None, time.monotonic(), 0)
+        """(what was waited for and its progress, since when, warnings given) while waiting."""
+        self.stalls = 0
+        """Stall warnings given in all."""
         # Rendering state (pi): requests, replies, retries and the choice of one round.
         self.render_round = (
             RenderRound(self.pi, cfg, new_id=self._unique_ns) if self.pi is not None else None
@@ -295,7 +299,55 @@ class PlannerNode(Node):
         if not self.sim_done and time.monotonic() > self.status_deadline:
             self._status_timed_out()
         if self._ready():
+            self._stall = (None, time.monotonic(), 0)
             self._plan()
+        else:
+            self._watch_wait()
+
+    def _waiting_for(self) -> str:
+        """What the planner waits for before it can plan ("" while a flight is under way)."""
+        if not self.sim_done:
+            if math.isfinite(self.status_deadline):
+                return ""  # a flight: the status timeout watches it
+            return f"the vehicle's status of trajectory {self.expected_id} (the initial spin)"
+        if self.body is None:
+            return f"odometry on {topics.ODOMETRY}"
+        if self.grid is None or (self.config.planner != "pi" and self.baseline is None):
+            return f"the occupancy slice on {topics.OCCUPANCY}"
+        needed = self.config.wait_train_steps
+        if self.iteration == 0 and self.config.initial_train_steps > 0:
+            needed = self.config.initial_train_steps
+        if self.mapper_steps is None:
+            return f"the mapper's training figures on {topics.DIAGNOSTICS} (none received)"
+        return (f"the mapper's training ({self.mapper_steps} of {needed} steps since its last "
+                f"frame, {self.mapper_total_steps} in all)")
+
+    def _watch_wait(self) -> None:
+        """Warn, then stop, when what the planner waits for makes no progress."""
+        cfg = self.config
+        what = self._waiting_for()
+        key = (what and (self.sim_done, self.expected_id, self.body is None, self.grid is None,
+                         self.baseline is None, self.mapper_steps, self.mapper_total_steps))
+        now = time.monotonic()
+        last, since, warned = self._stall
+        if not what or key != last:
+            self._stall = (key, now, 0)
+            return
+        if now - since < cfg.wait_stall_s * (warned + 1):
+            return
+        warned += 1
+        self._stall = (key, since, warned)
+        self.stalls += 1
+        text = f"no progress for {now - since:.0f} s waiting for {what}"
+        if cfg.wait_stall_limit and warned >= cfg.wait_stall_limit:
+            self.get_logger().error(f"{text}: ending the exploration (stop reason stalled)")
+            self.terminated, self.stop_reason, self.state = True, "stalled", "terminated"
+        else:
+            self.get_logger().warning(
+                f"{text} (is the mapper receiving frames? warning {warned} of "
+                f"{cfg.wait_stall_limit or 'unlimited'})"
+            )
+        self._publish_diagnostics()
 
     def _status_timed_out(self) -> None:
         """No terminal status for the expected trajectory: count it as aborted, plan again."""
@@ -491,10 +543,17 @@ class PlannerNode(Node):
             "state": self.state,
             "fallbacks": self.fallbacks,
             "errors": self.errors,
+            "waiting_for": self._waiting_for() if self.state == "waiting" else "",
+            "waiting_s": round(time.monotonic() - self._stall[1], 1) if self._stall[0] else 0.0,
+            "stall_warnings": self.stalls,
             **{k: round(v, 4) for k, v in self.timing.items()},
         }
         level = WARN if rec is not None and rec.warning else OK
         message = rec.warning if rec is not None else ""
+        if self._stall[2]:
+            level, message = WARN, f"no progress waiting for {self._waiting_for()}"
+        if self.stop_reason == "stalled":
+            level, message = WARN, "ended: no progress waiting to plan (see the log)"
         self.pub_diag.publish(
             figures_to_diagnostics("ap_planner", figures, self._now_ns(), level, message)
         )
