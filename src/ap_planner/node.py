@@ -314,9 +314,7 @@ class PlannerNode(Node):
             return f"odometry on {topics.ODOMETRY}"
         if self.grid is None or (self.config.planner != "pi" and self.baseline is None):
             return f"the occupancy slice on {topics.OCCUPANCY}"
-        needed = self.config.wait_train_steps
-        if self.iteration == 0 and self.config.initial_train_steps > 0:
-            needed = self.config.initial_train_steps
+        needed = self._needed_steps()
         if self.mapper_steps is None:
             return f"the mapper's training figures on {topics.DIAGNOSTICS} (none received)"
         return (f"the mapper's training ({self.mapper_steps} of {needed} steps since its last "
@@ -370,9 +368,7 @@ class PlannerNode(Node):
             return False
         if self.config.planner != "pi" and self.baseline is None:
             return False
-        needed = self.config.wait_train_steps
-        if self.iteration == 0 and self.config.initial_train_steps > 0:
-            needed = self.config.initial_train_steps
+        needed = self._needed_steps()
         if needed > 0:
             if self.mapper_steps is None or self.mapper_steps_time_ns < self.sim_done_time_ns:
                 return False
@@ -386,6 +382,12 @@ class PlannerNode(Node):
             if self.mapper_steps < needed:
                 return False
         return True
+
+    def _needed_steps(self) -> int:
+        """Mapper train steps to wait for before this iteration (0: none)."""
+        if self.iteration == 0 and self.config.initial_train_steps > 0:
+            return self.config.initial_train_steps
+        return self.config.wait_train_steps
 
     def _plan(self) -> None:
         start = np.asarray(self.body.position, dtype=np.float64)
