@@ -341,9 +341,9 @@ class PlannerNode(Node):
             self.get_logger().error(f"{text}: ending the exploration (stop reason stalled)")
             self.terminated, self.stop_reason, self.state = True, "stalled", "terminated"
         else:
+            hint = "is the mapper receiving frames? " if "mapper" in what else ""
             self.get_logger().warning(
-                f"{text} (is the mapper receiving frames? warning {warned} of "
-                f"{cfg.wait_stall_limit or 'unlimited'})"
+                f"{text} ({hint}warning {warned} of {cfg.wait_stall_limit or 'unlimited'})"
             )
         self._publish_diagnostics()
 
