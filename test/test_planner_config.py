@@ -146,3 +146,13 @@ def test_from_dict_takes_nested_or_dotted_names_and_refuses_old_flat_ones() -> N
         PlannerConfig.from_dict({"timing": {"nope": 1}})
     with pytest.raises(PlannerError, match="must be a TimingConfig"):
         PlannerConfig(timing={"cruise_speed": 1.0})  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("bad", [{"wait_stall_s": 0.0}, {"wait_stall_s": -1.0},
+                                 {"wait_stall_s": float("nan")}, {"wait_stall_limit": -1},
+                                 {"wait_stall_limit": 1.5}])
+def test_stall_watchdog_settings_are_checked(bad) -> None:
+    name = next(iter(bad))
+    with pytest.raises(PlannerError, match=name):
+        PlannerConfig(**bad)
+    PlannerConfig(wait_stall_limit=0)  # 0: warn for ever
