@@ -128,8 +128,8 @@ class PlannerNode(Node):
         """Monotonic time by which the expected trajectory's terminal status must come."""
         self.terminated = False
         self._last_id = 0
-        self._stall: tuple[Any, float, int] = (None, time.monotonic(), 0)
-        """(what was waited for and its progress, since when, warnings given) while waiting."""
+        self._stall: tuple[str, float, int] = ("", time.monotonic(), 0)
+        """(what is waited for, with its progress; since when; warnings given) while waiting."""
         self.stalls = 0
         """Stall warnings given in all."""
         # Rendering state (pi): requests, replies, retries and the choice of one round.
@@ -299,7 +299,7 @@ class PlannerNode(Node):
         if not self.sim_done and time.monotonic() > self.status_deadline:
             self._status_timed_out()
         if self._ready():
-            self._stall = (None, time.monotonic(), 0)
+            self._stall = ("", time.monotonic(), 0)
             self._plan()
         else:
             self._watch_wait()
@@ -323,18 +323,18 @@ class PlannerNode(Node):
     def _watch_wait(self) -> None:
         """Warn, then stop, when what the planner waits for makes no progress."""
         cfg = self.config
+        # The text names what is waited for and its progress (the trajectory id, the mapper's
+        # step counts): a change of text is progress.
         what = self._waiting_for()
-        key = (what and (self.sim_done, self.expected_id, self.body is None, self.grid is None,
-                         self.baseline is None, self.mapper_steps, self.mapper_total_steps))
         now = time.monotonic()
         last, since, warned = self._stall
-        if not what or key != last:
-            self._stall = (key, now, 0)
+        if not what or what != last:
+            self._stall = (what, now, 0)
             return
         if now - since < cfg.wait_stall_s * (warned + 1):
             return
         warned += 1
-        self._stall = (key, since, warned)
+        self._stall = (what, since, warned)
         self.stalls += 1
         text = f"no progress for {now - since:.0f} s waiting for {what}"
         if cfg.wait_stall_limit and warned >= cfg.wait_stall_limit:
