@@ -3,21 +3,26 @@ r"""A proxy node that forwards topics with faults: drops, delays and reorders a 
 Usage::
 
     python -m launch_scripts.fault_proxy [--fraction 0.1] [--delay-s 0.3] [--seed 0]
-        [--prefix /faulty] [--topics T ...] [--duration S] [--stats FILE] [--domain-id N]
+        [--drop-first N] [--prefix /faulty] [--topics T ...] [--duration S] [--stats FILE]
+        [--domain-id N]
 
 Each message of the given topics (default the four observation topics: colour, depth, class
 image, camera pose) is received as raw CDR and republished unchanged on ``<prefix><topic>``.
 With probability ``fraction`` a message gets one fault, drawn uniformly: *drop* (never
 forwarded), *delay* (forwarded ``delay_s`` later) or *reorder* (held until the next message
 of its topic has been forwarded, i.e. the two swap; released after 1 s if none comes).
+``--drop-first N`` also drops the first N messages of each topic, before any fault is drawn:
+a link that comes up late (with the simulator's initial spin lost whole, the planner has to
+fly it again).
 Point a node at the proxy's output by remapping, e.g. the mapper::
 
     python -m launch_scripts.explore --profile tiny \\
         --remap ap_mapper /camera/color/image_raw:=/faulty/camera/color/image_raw ...
 
-Counters (per topic and in total: received, forwarded, dropped, delayed, reordered, held)
-satisfy ``received = forwarded + dropped + held``; they are printed as JSON on exit (Ctrl-C,
-SIGTERM or ``--duration``) and written to ``--stats FILE`` every second.
+Counters (per topic and in total: received, forwarded, dropped, delayed, reordered, held,
+blackout) satisfy ``received = forwarded + dropped + held + blackout``; they are printed as
+JSON on exit (Ctrl-C, SIGTERM or ``--duration``) and written to ``--stats FILE`` every
+second.
 """
 
 from __future__ import annotations
@@ -53,6 +58,8 @@ class FaultCounters:
     reordered: int = 0
     held: int = 0
     """Delayed or reordered messages not yet forwarded."""
+    blackout: int = 0
+    """Messages dropped by ``drop_first`` (not faults: the link was not up yet)."""
 
 
 class FaultProxyNode:
@@ -70,6 +77,7 @@ class FaultProxyNode:
         fraction: float = 0.1,
         delay_s: float = 0.3,
         seed: int = 0,
+        drop_first: int = 0,
     ) -> None:
         import rclpy
 
@@ -77,13 +85,14 @@ class FaultProxyNode:
         from ap_msgs_py.runtime import qos
         from launch_scripts.recorder import message_class
 
-        if not 0.0 <= fraction <= 1.0 or delay_s < 0:
-            raise ValueError(f"fraction must be in [0, 1] and delay_s >= 0, got {fraction}, "
-                             f"{delay_s}")
+        if not 0.0 <= fraction <= 1.0 or delay_s < 0 or drop_first < 0:
+            raise ValueError(f"fraction must be in [0, 1], delay_s >= 0 and drop_first >= 0, "
+                             f"got {fraction}, {delay_s}, {drop_first}")
         if topics is None:
             topics = [(n, _type_of(t, n)) for n in t.OBSERVATION_TOPICS]
         self.node = rclpy.create_node("ap_fault_proxy", context=context)
         self.fraction, self.delay_s = float(fraction), float(delay_s)
+        self.drop_first = int(drop_first)
         self._rng = np.random.default_rng(seed)
         self._lock = threading.Lock()
         self.counters = {name: FaultCounters() for name, _ in topics}
@@ -109,6 +118,9 @@ class FaultProxyNode:
         with self._lock:
             c = self.counters[topic]
             c.received += 1
+            if c.received <= self.drop_first:
+                c.blackout += 1
+                return
             fault = None
             if self._rng.random() < self.fraction:
                 fault = FAULTS[int(self._rng.integers(len(FAULTS)))]
@@ -182,6 +194,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--fraction", type=float, default=0.1, help="share of faulty messages")
     p.add_argument("--delay-s", type=float, default=0.3, help="delay of a delayed message")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--drop-first", type=int, default=0, metavar="N",
+                   help="drop the first N messages of each topic (a link that comes up late)")
     p.add_argument("--prefix", default="/faulty", help="output topic = prefix + input topic")
     p.add_argument("--topics", nargs="+", default=None,
                    help="input topics of docs/INTERFACES.md (default: the observations)")
@@ -210,8 +224,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         specs = [(n, _type_of(t, n)) for n in names]
     except ValueError as err:
         p.error(str(err))
-    proxy = FaultProxyNode(context=context, topics=specs, prefix=args.prefix,
-                           fraction=args.fraction, delay_s=args.delay_s, seed=args.seed)
+    try:
+        proxy = FaultProxyNode(context=context, topics=specs, prefix=args.prefix,
+                               fraction=args.fraction, delay_s=args.delay_s, seed=args.seed,
+                               drop_first=args.drop_first)
+    except ValueError as err:
+        context.try_shutdown()
+        p.error(str(err))
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(proxy.node)
     end = None if args.duration is None else time.monotonic() + args.duration

@@ -210,15 +210,24 @@ def test_simulator_gone_mid_trajectory_planner_times_out_launcher_names_it(tmp_p
 # ---------------------------------------------------------------------------- (c) proxy
 
 
+def _run_logs(run: Path) -> str:
+    """The tails of the nodes' logs, for an assertion's message."""
+    return "\n".join(f"--- {n}:\n{_log(run, n)[-1500:]}"
+                     for n in ("ap_sim", "ap_mapper", "ap_planner"))
+
+
 @pytest.mark.slow
 def test_fault_proxy_counts_add_up_and_the_exploration_terminates(tmp_path) -> None:
+    """10 % faults, and a link that comes up late: the mapper misses the whole initial spin
+    (the first 20 frames; the tiny spin has 17), as it did in CI when DDS matched the proxy's
+    writers to its readers late, and the planner flies the spin again."""
     from ap_msgs_py import topics
 
     run, domain = tmp_path / "run", _domain(71)
     stats = tmp_path / "proxy.json"
     proxy = subprocess.Popen(
         [sys.executable, "-m", "launch_scripts.fault_proxy", "--fraction", "0.1", "--seed", "3",
-         "--stats", str(stats)],
+         "--drop-first", "20", "--stats", str(stats)],
         cwd=REPO, env=_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     remaps = [a for t in topics.OBSERVATION_TOPICS for a in ("--remap", "ap_mapper",
@@ -232,13 +241,17 @@ def test_fault_proxy_counts_add_up_and_the_exploration_terminates(tmp_path) -> N
         _stop(proc)
         _stop(proxy)
     assert proc.returncode == 0, err[-3000:]
-    assert "stop reason: max_iterations" in out
+    assert "stop reason: max_iterations" in out, _run_logs(run)
+    assert "flying the spin in place again" in _log(run, "ap_planner")
+    assert int(_last_figures(run / "bag", "ap_planner")["respins"]) >= 1
     assert proxy.returncode == 0, perr[-2000:]
     total = json.loads(pout.strip().splitlines()[-1])["total"]
-    assert total["received"] == total["forwarded"] + total["dropped"] + total["held"]
+    assert total["blackout"] == 4 * 20
+    assert total["received"] == (total["forwarded"] + total["dropped"] + total["held"]
+                                 + total["blackout"])
     assert total["dropped"] > 0 and total["delayed"] > 0 and total["reordered"] > 0
     faults = total["dropped"] + total["delayed"] + total["reordered"]
-    assert 0.05 < faults / total["received"] < 0.15
+    assert 0.05 < faults / (total["received"] - total["blackout"]) < 0.15
     mapper = {k: int(float(v)) for k, v in _last_figures(run / "bag", "ap_mapper").items()
               if k.startswith("obs_")}
     assert mapper["obs_received"] == (

@@ -150,7 +150,9 @@ def test_from_dict_takes_nested_or_dotted_names_and_refuses_old_flat_ones() -> N
 
 @pytest.mark.parametrize("bad", [{"wait_stall_s": 0.0}, {"wait_stall_s": -1.0},
                                  {"wait_stall_s": float("nan")}, {"wait_stall_limit": -1},
-                                 {"wait_stall_limit": 1.5}])
+                                 {"wait_stall_limit": 1.5}, {"respin_after_s": -1.0},
+                                 {"respin_after_s": float("nan")}, {"max_respins": -1},
+                                 {"max_respins": 0.5}])
 def test_stall_watchdog_settings_are_checked(bad) -> None:
     name = next(iter(bad))
     with pytest.raises(PlannerError, match=name):

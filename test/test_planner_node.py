@@ -78,6 +78,7 @@ class FakeMapper:
         self.planner_diag = []
         self.steps = 10_000
         self.total = 1  # train_steps in all
+        self.frames = None  # frames received in all (None: not reported)
         occ = node.create_publisher(OccupancyGrid, topics.OCCUPANCY, qos("latched"))
         occ.publish(grid_to_occupancy(_room_grid(), 0))
         info_pub = node.create_publisher(PointCloud2, topics.RENDER_INFO, qos("reliable"))
@@ -112,7 +113,8 @@ class FakeMapper:
             lambda: diag_pub.publish(
                 figures_to_diagnostics(
                     "ap_mapper",
-                    {"steps_since_last_frame": self.steps, "train_steps": self.total},
+                    {"steps_since_last_frame": self.steps, "train_steps": self.total,
+                     **({} if self.frames is None else {"frames": self.frames})},
                 )
             ),
         )
@@ -420,6 +422,39 @@ def test_a_wait_without_progress_warns_then_ends_the_exploration_as_stalled(ros_
     assert planner.stalls >= 4  # 1+ before the progress, 3 in a row after it
     assert spin_until(ex, lambda: any(d["stop_reason"] == "stalled"
                                       for d in mapper.planner_diag), 3.0)
+
+
+def test_a_mapper_without_frames_gets_the_spin_again_a_bounded_number_of_times(ros_ctx):
+    from ap_msgs_py.runtime import spin_until
+
+    planner, helper, ex = _setup(ros_ctx, wait_train_steps=50, respin_after_s=0.3,
+                                 max_respins=2, wait_stall_s=30.0)
+    sim = FakeSim(helper)
+    mapper = FakeMapper(helper)
+    mapper.steps, mapper.total, mapper.frames = 0, 0, 0  # up, but every frame was lost
+    assert spin_until(ex, lambda: len(sim.trajectories) >= 2, 10.0)
+    assert not spin_until(ex, lambda: len(sim.trajectories) > 2, 1.5)  # at most max_respins
+    assert planner.respins == 2 and planner.iteration == 0
+    for _, states in sim.trajectories:  # spins in place from where the body is
+        np.testing.assert_allclose(states.position, np.broadcast_to(START, states.position.shape),
+                                   atol=1e-6)
+        assert states.yaw[-1] - states.yaw[0] > np.pi
+    assert spin_until(ex, lambda: any(d.get("respins") == "2" for d in mapper.planner_diag), 3.0)
+    # Frames arrive and the mapper trains: the planner plans its first iteration.
+    mapper.steps, mapper.total, mapper.frames = 100, 100, 16
+    assert spin_until(ex, lambda: planner.iteration >= 1, 20.0)
+    assert planner.respins == 2
+
+
+def test_a_mapper_with_frames_is_not_given_the_spin_again(ros_ctx):
+    from ap_msgs_py.runtime import spin_until
+
+    planner, helper, ex = _setup(ros_ctx, wait_train_steps=50, respin_after_s=0.2)
+    sim = FakeSim(helper)
+    mapper = FakeMapper(helper)
+    mapper.steps, mapper.total, mapper.frames = 10, 10, 16  # frames, still training
+    assert not spin_until(ex, lambda: len(sim.trajectories) > 0, 1.5)
+    assert planner.respins == 0
 
 
 def test_a_flight_is_not_a_stall(ros_ctx):

@@ -459,6 +459,13 @@ class PlannerConfig:
     """Warnings of :attr:`wait_stall_s` in a row after which the exploration ends with stop
     reason ``stalled`` (0 = warn for ever). The default ends it after 5 minutes in which,
     e.g., a mapper that received no frame never trained."""
+    respin_after_s: float = 10.0
+    """Seconds the planner waits on a mapper that reports no frame at all (frames lost
+    before DDS matched its readers, e.g. behind a proxy or on a loaded machine) before it
+    flies the spin in place again (0 = never)."""
+    max_respins: int = 3
+    """Spins in place flown again for a mapper without frames; then only the stall watchdog
+    (:attr:`wait_stall_s`) acts."""
     render_timeout_s: float = 10.0
     """Time to wait for a render reply, s."""
     render_retries: int = 2
@@ -503,7 +510,11 @@ class PlannerConfig:
                 f"PlannerConfig.flight_height must be finite, got {self.flight_height!r}"
             )
         counts = ("wait_train_steps", "initial_train_steps", "render_retries", "max_iterations",
-                  "wait_stall_limit")
+                  "wait_stall_limit", "max_respins")
+        if not (isinstance(self.respin_after_s, int | float) and self.respin_after_s >= 0):
+            raise PlannerError(
+                f"PlannerConfig.respin_after_s must be >= 0, got {self.respin_after_s!r}"
+            )
         if int(self.views_per_request) != self.views_per_request or self.views_per_request < 1:
             raise PlannerError(
                 f"PlannerConfig.views_per_request must be an int >= 1, got "

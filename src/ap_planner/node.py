@@ -54,7 +54,14 @@ from .baselines import BaselinePlanner, ObservedSlice
 from .config import PlannerConfig
 from .errors import PlannerError
 from .information import MODALITIES, ViewEntropies
-from .planner import IterationRecord, PIPlanner, path_poses
+from .minsnap import Trajectory
+from .planner import (
+    IterationRecord,
+    PIPlanner,
+    TrajectoryBuilder,
+    path_poses,
+    spin_candidate,
+)
 from .render_round import RenderRequest, RenderRound, RoundResult
 
 __all__ = ["PlannerNode", "main"]
@@ -113,6 +120,13 @@ class PlannerNode(Node):
         self.mapper_total_steps: int | None = None
         """The mapper's last reported train steps in all."""
         self.mapper_steps_time_ns = 0
+        self.mapper_frames: int | None = None
+        """The mapper's last reported frames received in all (None: not reported)."""
+        self._no_frames_since: float | None = None
+        """Since when (monotonic) the mapper reports no frame while the planner waits on it."""
+        self.respins = 0
+        """Spins in place flown again because the mapper had no frame."""
+        self._spin_builder = TrajectoryBuilder(cfg.timing, cfg.yaw, cfg.minsnap)
         self._steps_published: int | None = 0  # mapper_total_steps when the trajectory was sent
         self._steps_sim_done = 0  # ... and when its flight ended
         self.grid = None
@@ -237,6 +251,9 @@ class PlannerNode(Node):
                 total = mapper.get("train_steps")
                 if total is not None:
                     self.mapper_total_steps = int(float(total))
+                frames = mapper.get("frames")
+                if frames is not None:
+                    self.mapper_frames = int(float(frames))
             except (ValueError, OverflowError):
                 return
             self.mapper_steps_time_ns = self._now_ns()
@@ -301,7 +318,7 @@ class PlannerNode(Node):
         if self._ready():
             self._stall = ("", time.monotonic(), 0)
             self._plan()
-        else:
+        elif not self._watch_frames():
             self._watch_wait()
 
     def _waiting_for(self) -> str:
@@ -346,6 +363,48 @@ class PlannerNode(Node):
                 f"{text} ({hint}warning {warned} of {cfg.wait_stall_limit or 'unlimited'})"
             )
         self._publish_diagnostics()
+
+    def _watch_frames(self) -> bool:
+        """Fly the spin in place again when the mapper, up and reporting, has no frame.
+
+        A frame written before DDS has matched a reader is lost to that reader: behind a proxy,
+        or with a slow discovery on a loaded machine, the mapper can miss every frame of the
+        initial spin (about a second of wall time on the tiny profile), and a mapper with no
+        frame never trains. After ``respin_after_s`` of waiting on such a mapper, the spin is
+        flown again from where the body is, at most ``max_respins`` times; the stall watchdog
+        ends a run that stays without frames. True when a spin was sent.
+        """
+        cfg = self.config
+        waiting_on_mapper = (
+            self.sim_done and self.body is not None and self._needed_steps() > 0
+            and self.mapper_frames == 0 and self.mapper_steps_time_ns >= self.sim_done_time_ns
+        )
+        now = time.monotonic()
+        if not waiting_on_mapper:
+            self._no_frames_since = None
+            return False
+        if self._no_frames_since is None:
+            self._no_frames_since = now
+        if (cfg.respin_after_s <= 0 or self.respins >= cfg.max_respins
+                or now - self._no_frames_since < cfg.respin_after_s):
+            return False
+        self.respins += 1
+        self._no_frames_since = None
+        start = np.asarray(self.body.position, dtype=np.float64)
+        yaw0 = float(quaternion_to_yaw(self.body.quaternion))
+        try:
+            cand = spin_candidate(self._spin_builder, start, yaw0, cfg.sampling.n_views)
+        except PlannerError as err:
+            self._error(f"could not build a spin in place: {err}")
+            return False
+        tid = self._send(cand.trajectory, cand.waypoints)
+        if tid is not None:
+            self.get_logger().warning(
+                f"the mapper has no frame {cfg.respin_after_s:g} s after the flight ended "
+                f"(lost before its readers were matched, or not reaching it?): flying the spin "
+                f"in place again, trajectory {tid} (respin {self.respins} of {cfg.max_respins})"
+            )
+        return tid is not None
 
     def _status_timed_out(self) -> None:
         """No terminal status for the expected trajectory: count it as aborted, plan again."""
@@ -465,34 +524,38 @@ class PlannerNode(Node):
             )
             self._publish_diagnostics()
             return
+        cand = rec.chosen_candidate
+        tid = self._send(rec.trajectory, cand.waypoints)
+        if tid is not None:
+            self.get_logger().info(
+                f"iteration {rec.iteration}: trajectory {tid} ({rec.trajectory.duration:.1f} s) "
+                f"to {np.round(cand.goal, 2).tolist()}, score {rec.totals[rec.chosen]:.4g}"
+            )
+
+    def _send(self, trajectory: Trajectory, waypoints: np.ndarray) -> int | None:
+        """Publish ``trajectory`` (and its path) and wait for its status; its id, or None."""
         try:
-            states = rec.trajectory.to_sampled_states(self.config.sample_rate)
+            states = trajectory.to_sampled_states(self.config.sample_rate)
             tid = self._unique_ns()
-            self.expected_id = tid
-            self.sim_done = False
             msg = states_to_trajectory(states, tid, "map")
-            cand = rec.chosen_candidate
-            path = matrices_to_path(path_poses(cand.waypoints), tid, "map")
+            path = matrices_to_path(path_poses(waypoints), tid, "map")
         except (MsgError, PlannerError) as err:
             # Nothing was sent, so no status will come: plan again (the watchdog ends a run
             # that keeps failing here).
             self._error(f"could not publish trajectory: {err}")
             self.sim_done = True
             self.state = "waiting"
-            return
+            return None
+        self.expected_id = tid
+        self.sim_done = False
         self.state = "waiting"
         self._t_published = time.monotonic()
         self._steps_published = self.mapper_total_steps  # None: not known yet
-        self.status_deadline = (
-            self._t_published + rec.trajectory.duration + self.config.status_timeout_s
-        )
+        self.status_deadline = self._t_published + trajectory.duration + self.config.status_timeout_s
         self.pub_traj.publish(msg)
         self.pub_path.publish(path)
         self._publish_diagnostics()
-        self.get_logger().info(
-            f"iteration {rec.iteration}: trajectory {tid} ({rec.trajectory.duration:.1f} s) "
-            f"to {np.round(cand.goal, 2).tolist()}, score {rec.totals[rec.chosen]:.4g}"
-        )
+        return tid
 
     # ------------------------------------------------------------------ outputs
 
@@ -548,6 +611,7 @@ class PlannerNode(Node):
             "waiting_for": self._waiting_for() if self.state == "waiting" else "",
             "waiting_s": round(time.monotonic() - self._stall[1], 1) if self._stall[0] else 0.0,
             "stall_warnings": self.stalls,
+            "respins": self.respins,
             **{k: round(v, 4) for k, v in self.timing.items()},
         }
         level = WARN if rec is not None and rec.warning else OK
