@@ -551,7 +551,9 @@ class PlannerNode(Node):
         self.state = "waiting"
         self._t_published = time.monotonic()
         self._steps_published = self.mapper_total_steps  # None: not known yet
-        self.status_deadline = self._t_published + trajectory.duration + self.config.status_timeout_s
+        self.status_deadline = (
+            self._t_published + trajectory.duration + self.config.status_timeout_s
+        )
         self.pub_traj.publish(msg)
         self.pub_path.publish(path)
         self._publish_diagnostics()
