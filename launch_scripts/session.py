@@ -12,9 +12,10 @@ from typing import Any
 import numpy as np
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import Executor, MultiThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
+from ap_msgs_py.runtime import light_executor
 from launch_scripts.monitor import IterationEvent, RunMonitor
 from launch_scripts.supervisor import Supervisor
 
@@ -150,7 +151,10 @@ class ExplorationSession:
         """Start everything, watch until done, save the checkpoint, stop everything."""
         context = Context()
         rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-        executor = MultiThreadedExecutor(num_threads=2, context=context)
+        # The monitor and the recorder each on a light executor and thread of their own: the
+        # monitor's object map must not hold up the recorder, and a multi-threaded executor
+        # costs 3-4x the CPU per message, taken from the mapper's training.
+        executors: list[Executor] = []
         lo, hi = self.scene.bounds
         monitor_box: list[RunMonitor] = []
         monitor = RunMonitor(
@@ -162,26 +166,30 @@ class ExplorationSession:
             context=context,
         )
         monitor_box.append(monitor)
-        executor.add_node(monitor)
+        executors.append(light_executor(context))
+        executors[-1].add_node(monitor)
         recorder = None
         if self.settings.record:
             from launch_scripts.recorder import RecorderError, RecorderNode
 
             try:
                 recorder = RecorderNode(out_dir=self.bag_dir, context=context)
-                executor.add_node(recorder)
+                executors.append(light_executor(context))
+                executors[-1].add_node(recorder)
             except RecorderError as err:  # the run goes on; only the bag is missing
                 print(f"recorder: error: {err}; the run goes on without a bag", flush=True)
         supervisor = Supervisor(log_dir=self.log_dir)
         inproc: _InProcessNodes | None = None
         spin_stop = threading.Event()
 
-        def _spin() -> None:
+        def _spin(executor: Executor) -> None:
             while context.ok() and not spin_stop.is_set():
                 executor.spin_once(timeout_sec=0.05)
 
-        spinner = threading.Thread(target=_spin, name="monitor-spin", daemon=True)
-        spinner.start()
+        spinners = [threading.Thread(target=_spin, args=(ex,), name=f"{name}-spin", daemon=True)
+                    for ex, name in zip(executors, ("monitor", "recorder"), strict=False)]
+        for spinner in spinners:
+            spinner.start()
         t0 = time.monotonic()
         try:
             if self.foxglove is not None:
@@ -208,13 +216,15 @@ class ExplorationSession:
             if inproc is not None:
                 inproc.stop()
             spin_stop.set()
-            spinner.join(timeout=5.0)
+            for spinner in spinners:
+                spinner.join(timeout=5.0)
             if recorder is not None:
                 self._close_recorder(recorder)
             self.data.events = list(monitor.events)
             self.data.path = np.asarray(monitor.path, dtype=np.float64).reshape(-1, 4)
             self.data.monitor = monitor
-            executor.shutdown(timeout_sec=1.0)
+            for executor in executors:
+                executor.shutdown(timeout_sec=1.0)
             for node in (monitor, recorder):
                 if node is not None:
                     node.destroy_node()

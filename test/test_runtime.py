@@ -187,3 +187,50 @@ def test_run_nodes_stops_cleanly_on_sigint(ros_env, tmp_path) -> None:
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+@pytest.mark.ros
+def test_light_executor_runs_subscriptions_timers_and_service_calls(ros_ctx) -> None:
+    """What the launcher's monitor and recorder need of it: messages, timers, a service call
+    answered while it spins, and entities added after the node was."""
+    from std_msgs.msg import String
+    from std_srvs.srv import Trigger
+
+    context, _ = ros_ctx
+    executor = runtime.light_executor(context)
+    server = runtime.rclpy.create_node("light_server", context=context)
+    client_node = runtime.rclpy.create_node("light_client", context=context)
+    got: list[str] = []
+    ticks = [0]
+    server.create_service(Trigger, "/light/save",
+                          lambda _req, res: setattr(res, "success", True) or res)
+    pub = server.create_publisher(String, "/light/text", runtime.qos("reliable"))
+    client = client_node.create_client(Trigger, "/light/save")
+    client_node.create_timer(0.05, lambda: ticks.__setitem__(0, ticks[0] + 1))
+    try:
+        executor.add_node(server)
+        executor.add_node(client_node)
+        # Subscribed after the node was added (the recorder subscribes as topics appear).
+        client_node.create_subscription(String, "/light/text", lambda m: got.append(m.data),
+                                        runtime.qos("reliable"))
+
+        def spin(seconds: float, until) -> bool:
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                if until():
+                    return True
+                executor.spin_once(timeout_sec=0.05)
+            return until()
+
+        assert spin(5.0, lambda: pub.get_subscription_count() > 0 and client.service_is_ready())
+        pub.publish(String(data="hello"))
+        assert spin(5.0, lambda: got == ["hello"])
+        future = client.call_async(Trigger.Request())
+        assert spin(5.0, future.done) and future.result().success
+        assert spin(5.0, lambda: ticks[0] >= 3)
+    finally:
+        executor.remove_node(server)
+        executor.remove_node(client_node)
+        executor.shutdown(timeout_sec=1.0)
+        server.destroy_node()
+        client_node.destroy_node()

@@ -38,6 +38,7 @@ __all__ = [
     "declare_config",
     "fastdds_profile_path",
     "field_docs",
+    "light_executor",
     "ns_to_stamp",
     "parameters_from_dict",
     "qos",
@@ -297,6 +298,26 @@ def _drain(executor: MultiThreadedExecutor, timeout_s: float) -> None:
         err = task.exception() if task.done() else None  # retrieving marks it fetched
         if err is not None:
             print(f"warning: a callback failed while shutting down: {err!r}", file=sys.stderr)
+
+
+def light_executor(context: Context) -> Executor:
+    """A single-threaded executor that costs little per message: rclpy's EventsExecutor.
+
+    Jazzy's Python executors rebuild and scan their wait set in Python at every wake-up: on
+    the development machine about 1.5 ms of CPU per message for the multi-threaded one and
+    0.8-1.5 ms for the single-threaded one, against 0.3-0.45 ms for the EventsExecutor
+    (``benchmarks/bench_executor.py``). On two cores that CPU is taken from the mapper's
+    training. Its callbacks run one at a time on the spinning thread, so give each node
+    whose callbacks must not wait for another's its own executor and thread. Falls back to
+    the SingleThreadedExecutor where this rclpy has no EventsExecutor.
+    """
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:
+        from rclpy.executors import SingleThreadedExecutor
+
+        return SingleThreadedExecutor(context=context)
+    return EventsExecutor(context=context)
 
 
 def run_nodes(
