@@ -156,7 +156,8 @@ def test_spin_until_times_out_and_succeeds(ros_ctx) -> None:
     assert runtime.spin_until(executor, lambda: True, 5.0) is True
 
 
-def test_run_nodes_stops_cleanly_on_sigint(ros_env, tmp_path) -> None:
+@pytest.mark.parametrize("light", [False, True])
+def test_run_nodes_stops_cleanly_on_sigint(ros_env, tmp_path, light) -> None:
     script = tmp_path / "n.py"
     script.write_text(
         textwrap.dedent(
@@ -170,9 +171,9 @@ def test_run_nodes_stops_cleanly_on_sigint(ros_env, tmp_path) -> None:
                 n.create_timer(0.002, lambda: sum(range(2000)))
                 print("up", flush=True)
                 return n
-            sys.exit(run_nodes([make], sys.argv, num_threads=4))
+            sys.exit(run_nodes([make], sys.argv, num_threads=4, light=LIGHT))
             """
-        )
+        ).replace("LIGHT", str(light))
     )
     proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)

@@ -282,7 +282,7 @@ def parameters_from_dict(values: Mapping[str, Any]) -> list[Parameter]:
     return [Parameter(k, value=_ros_default(v)) for k, v in values.items()]
 
 
-def _drain(executor: MultiThreadedExecutor, timeout_s: float) -> None:
+def _drain(executor: Executor, timeout_s: float) -> None:
     """Wait (bounded) for the callbacks the executor has handed to its threads.
 
     Jazzy's ``MultiThreadedExecutor.shutdown`` does not wait for them, so destroying the
@@ -324,8 +324,9 @@ def run_nodes(
     factories: Sequence[Callable[[Context], Node]],
     argv: Iterable[str] | None = None,
     num_threads: int | None = None,
+    light: bool = False,
 ) -> int:
-    """Init rclpy, build nodes, spin them in one MultiThreadedExecutor, shut down cleanly.
+    """Init rclpy, build nodes, spin them in one executor, shut down cleanly.
 
     Used by each package's ``main()`` (one factory) and by the single-process launcher (all
     three). SIGINT and SIGTERM end the spin; every node is destroyed and the context shut
@@ -335,6 +336,9 @@ def run_nodes(
         factories: callables ``context -> Node``.
         argv: command line including ``--ros-args ...``; None reads ``sys.argv``.
         num_threads: executor threads (None: rclpy's default).
+        light: spin on :func:`light_executor` (one thread) instead of a
+            MultiThreadedExecutor: for nodes whose callbacks all share the node's default,
+            mutually exclusive callback group, which runs them one at a time anyway.
 
     Returns:
         Process exit code: 0 on a clean stop, 1 if a node failed to start.
@@ -351,7 +355,8 @@ def run_nodes(
         signal.signal(signal.SIGTERM, _on_signal)
         signal.signal(signal.SIGINT, _on_signal)
     nodes: list[Node] = []
-    executor = MultiThreadedExecutor(num_threads=num_threads, context=context)
+    executor = (light_executor(context) if light
+                else MultiThreadedExecutor(num_threads=num_threads, context=context))
     code = 0
     try:
         for factory in factories:

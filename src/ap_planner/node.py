@@ -642,7 +642,8 @@ class PlannerNode(Node):
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the planner node until SIGINT/SIGTERM; ``--ros-args --params-file f.yaml`` works."""
-    return run_nodes([lambda ctx: PlannerNode(context=ctx)], argv=argv)
+    # One callback group (the node's default): a light executor loses no concurrency.
+    return run_nodes([lambda ctx: PlannerNode(context=ctx)], argv=argv, light=True)
 
 
 if __name__ == "__main__":

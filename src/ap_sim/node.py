@@ -359,7 +359,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     Returns:
         The exit status.
     """
-    return run_nodes([lambda ctx: SimNode(context=ctx)], argv=argv)
+    # One callback group (the node's default): a light executor loses no concurrency.
+    return run_nodes([lambda ctx: SimNode(context=ctx)], argv=argv, light=True)
 
 
 if __name__ == "__main__":
