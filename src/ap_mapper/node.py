@@ -193,6 +193,7 @@ class MapperNode(Node):
         self.obs_received = 0
         """Observation messages (colour, depth, class, pose) handed to the synchronizer."""
         self._drop_lock = threading.Lock()
+        self._save_lock = threading.Lock()
         self._queue: deque[RenderJob] = deque()
         self._queue_cv = threading.Condition()
         self._rendering: RenderJob | None = None
@@ -200,7 +201,7 @@ class MapperNode(Node):
         self.last_floors: list[float] = []
         ingest = MutuallyExclusiveCallbackGroup()
         render = MutuallyExclusiveCallbackGroup()
-        maps = MutuallyExclusiveCallbackGroup()
+        save = MutuallyExclusiveCallbackGroup()
         diag = MutuallyExclusiveCallbackGroup()
         sensor = qos("sensor", depth=self.cfg.obs_queue_depth)
         self.create_subscription(Image, topics.COLOR, lambda m: self._on_obs("color", m),
@@ -233,16 +234,12 @@ class MapperNode(Node):
         self.occ_pub = self.create_publisher(OccupancyGrid, topics.OCCUPANCY, qos("latched"))
         self.vox_pub = self.create_publisher(PointCloud2, topics.VOXELS, qos("latched"))
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, rel)
-        self.create_service(Trigger, topics.SAVE_CHECKPOINT, self._on_save, callback_group=maps)
-        # Own group: diagnostics stay fresh while maps are built or a checkpoint is saved.
+        self.create_service(Trigger, topics.SAVE_CHECKPOINT, self._on_save, callback_group=save)
+        # Own group: diagnostics stay fresh while a checkpoint is saved on request.
         self.create_timer(cfg.diagnostics_period_s, self._publish_diagnostics,
                           callback_group=diag)
         if cfg.malloc_trim_period_s > 0 and _glibc() is not None:
             self.create_timer(cfg.malloc_trim_period_s, malloc_trim, callback_group=diag)
-        self.create_timer(cfg.publish_period_s, self._publish_maps, callback_group=maps)
-        if cfg.checkpoint_period_s > 0 and cfg.checkpoint_path:
-            self.create_timer(cfg.checkpoint_period_s, self._periodic_checkpoint,
-                              callback_group=maps)
         self._rate_mark = (time.monotonic(), self.trainer.steps)
         self.steps_per_s = 0.0
         self._stop = threading.Event()
@@ -253,6 +250,12 @@ class MapperNode(Node):
         self._render_thread = threading.Thread(target=self._render_loop,
                                                name="ap_mapper_render", daemon=True)
         self._render_thread.start()
+        # The maps (occupancy slice, voxels) and periodic checkpoints are built on a thread of
+        # their own, not in executor callbacks: the node then needs no executor thread beyond
+        # the one that ingests frames, and spins on the light executor (see main()).
+        self._maps_thread = threading.Thread(target=self._maps_loop, name="ap_mapper_maps",
+                                             daemon=True)
+        self._maps_thread.start()
         self.get_logger().info(
             f"ap_mapper on {self.trainer.device}: {len(cfg.member_widths)} members, bounds "
             f"{cfg.bounds_min}..{cfg.bounds_max}, keyframes {cfg.train_width}x{cfg.train_height}"
@@ -264,9 +267,30 @@ class MapperNode(Node):
         self._stop.set()
         with self._queue_cv:
             self._queue_cv.notify_all()
-        for thread in (self._thread, self._render_thread):
+        for thread in (self._thread, self._render_thread, self._maps_thread):
             if thread.is_alive():
                 thread.join(timeout=10.0)
+
+    def _maps_loop(self) -> None:
+        """The maps every ``publish_period_s``, a checkpoint every ``checkpoint_period_s``."""
+        cfg = self.cfg
+        periodic = cfg.checkpoint_period_s > 0 and bool(cfg.checkpoint_path)
+        now = time.monotonic()
+        next_maps, next_save = now + cfg.publish_period_s, now + cfg.checkpoint_period_s
+        while True:
+            due = min(next_maps, next_save) if periodic else next_maps
+            if self._stop.wait(max(0.0, due - time.monotonic())):
+                return
+            now = time.monotonic()
+            try:
+                if now >= next_maps:
+                    next_maps = now + cfg.publish_period_s
+                    self._publish_maps()
+                if periodic and now >= next_save:
+                    next_save = now + cfg.checkpoint_period_s
+                    self._periodic_checkpoint()
+            except Exception as err:  # noqa: BLE001 -- keep publishing, report it
+                self.get_logger().error(f"map publication failed: {err!r}")
 
     def _train_loop(self) -> None:
         torch.set_num_threads(self.cfg.num_threads)
@@ -543,7 +567,8 @@ class MapperNode(Node):
         """Save a checkpoint to cfg.checkpoint_path; returns the path."""
         if not self.cfg.checkpoint_path:
             raise MapperError("checkpoint_path is empty: set the parameter to save checkpoints")
-        return str(save_checkpoint(self.trainer, self.cfg.checkpoint_path))
+        with self._save_lock:  # a request and the periodic save write the same file
+            return str(save_checkpoint(self.trainer, self.cfg.checkpoint_path))
 
     def _on_save(self, request: Trigger.Request, response: Trigger.Response):
         try:
@@ -566,10 +591,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     Returns:
         The exit status.
     """
-    # More executor threads than rclpy's default (one per core): callbacks are short (renders
-    # and training have their own threads), and a map build or checkpoint save in one must
-    # not leave the observation topics without a thread.
-    return run_nodes([lambda ctx: MapperNode(context=ctx)], argv=argv, num_threads=4)
+    # One light executor thread: training, renders, maps and periodic checkpoints have their
+    # own threads, so what runs in callbacks is ingestion, queuing render requests,
+    # diagnostics and a checkpoint on request (its seconds are covered by obs_queue_depth).
+    # A multi-threaded executor cost a sixth of the mapper's CPU in flight (session 8).
+    return run_nodes([lambda ctx: MapperNode(context=ctx)], argv=argv, light=True)
 
 
 __all__ = ["MapperNode", "main", "observation_to_frame", "scale_intrinsics"]
