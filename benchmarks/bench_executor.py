@@ -102,8 +102,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.topics < 1 or args.rate <= 0 or args.seconds <= 0 or args.payload < 0:
         p.error("--topics >= 1, --rate > 0, --seconds > 0 and --payload >= 0")
     configure_environment(domain_id=1 + os.getpid() % 100)
-    print(f"{args.topics} subscriptions, {args.rate:g} msg/s on one, "
-          f"{'Image of %d B' % args.payload if args.payload else 'Odometry'}, "
+    kind = f"Image of {args.payload} B" if args.payload else "Odometry"
+    print(f"{args.topics} subscriptions, {args.rate:g} msg/s on one, {kind}, "
           f"{args.seconds:g} s per executor")
     base = None
     for kind in KINDS:

@@ -153,7 +153,7 @@ class ExplorationSession:
         rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
         # The monitor and the recorder each on a light executor and thread of their own: the
         # monitor's object map must not hold up the recorder, and a multi-threaded executor
-        # costs 3-4x the CPU per message, taken from the mapper's training.
+        # costs 4-8x the CPU per message (bench_executor.py), taken from the mapper's training.
         executors: list[Executor] = []
         lo, hi = self.scene.bounds
         monitor_box: list[RunMonitor] = []

@@ -304,12 +304,13 @@ def light_executor(context: Context) -> Executor:
     """A single-threaded executor that costs little per message: rclpy's EventsExecutor.
 
     Jazzy's Python executors rebuild and scan their wait set in Python at every wake-up: on
-    the development machine about 1.5 ms of CPU per message for the multi-threaded one and
-    0.8-1.5 ms for the single-threaded one, against 0.3-0.45 ms for the EventsExecutor
-    (``benchmarks/bench_executor.py``). On two cores that CPU is taken from the mapper's
-    training. Its callbacks run one at a time on the spinning thread, so give each node
-    whose callbacks must not wait for another's its own executor and thread. Falls back to
-    the SingleThreadedExecutor where this rclpy has no EventsExecutor.
+    the development machine about 2 ms of CPU per message for the single- and multi-threaded
+    ones, against 0.1-0.55 ms for the EventsExecutor, and on a quiet machine the
+    multi-threaded one can spin at most of a core (``benchmarks/bench_executor.py``). On two
+    cores that CPU is taken from the mapper's training. Its callbacks run one at a time on
+    the spinning thread, so give each node whose callbacks must not wait for another's its
+    own executor and thread. Falls back to the SingleThreadedExecutor where this rclpy has
+    no EventsExecutor.
     """
     try:
         from rclpy.experimental import EventsExecutor
