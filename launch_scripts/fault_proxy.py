@@ -203,13 +203,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--stats", type=Path, default=None, help="JSON counters, every second")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (the run's)")
     args = p.parse_args(argv)
-    from ap_msgs_py.runtime import configure_environment
+    from ap_msgs_py.runtime import configure_environment, light_executor
 
     if args.domain_id is not None:
         configure_environment(domain_id=args.domain_id)
 
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
     from ap_msgs_py import topics as t
@@ -231,7 +230,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as err:
         context.try_shutdown()
         p.error(str(err))
-    executor = SingleThreadedExecutor(context=context)
+    executor = light_executor(context)  # one thread, as before; less CPU per message
     executor.add_node(proxy.node)
     end = None if args.duration is None else time.monotonic() + args.duration
     next_stats = 0.0

@@ -524,9 +524,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.signals import SignalHandlerOptions
+
+    from ap_msgs_py.runtime import light_executor
 
     holder: list[FoxgloveBridge] = []
     pending: list[tuple[int, str, bool]] = []
@@ -559,7 +560,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     context = Context()
     rclpy.init(args=["foxglove_bridge"], context=context,
                signal_handler_options=SignalHandlerOptions.NO)
-    executor = SingleThreadedExecutor(context=context)
+    executor = light_executor(context)  # one thread, as before; less CPU per message
     node = Node("foxglove_bridge", context=context)
     bridge = None
     try:

@@ -35,7 +35,7 @@ from typing import Any, NamedTuple
 
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -53,6 +53,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from ap_msgs_py.errors import MsgError
 from ap_msgs_py.frames import TF_TOPIC, TF_TYPE, TfFromPoses
+from ap_msgs_py.runtime import light_executor
 from ap_msgs_py.topics import TOPICS
 
 __all__ = [
@@ -597,7 +598,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, _on_signal)
     signal.signal(signal.SIGTERM, _on_signal)
-    executor = SingleThreadedExecutor(context=context)
+    executor = light_executor(context)  # one thread, as before; less CPU per message
     node = None
     code = 0
     try:
