@@ -290,7 +290,8 @@ class MapperNode(Node):
                     next_save = now + cfg.checkpoint_period_s
                     self._periodic_checkpoint()
             except Exception as err:  # noqa: BLE001 -- keep publishing, report it
-                self.get_logger().error(f"map publication failed: {err!r}")
+                self.get_logger().error(f"map publication failed: {err!r}",
+                                        throttle_duration_sec=30.0)
 
     def _train_loop(self) -> None:
         torch.set_num_threads(self.cfg.num_threads)
