@@ -31,8 +31,10 @@ from ap_msgs_py.runtime import configure_environment, light_executor
 KINDS = ("none", "multi", "single", "events")
 
 
-def _run(kind: str, n_topics: int, rate: float, seconds: float, payload: int) -> tuple[int, float]:
-    """(messages received, process CPU seconds) for one executor kind."""
+def _run(
+    kind: str, n_topics: int, rate: float, seconds: float, payload: int
+) -> tuple[int, float, str]:
+    """(messages received, process CPU seconds, executor class) for one executor kind."""
     from nav_msgs.msg import Odometry
     from sensor_msgs.msg import Image
 
@@ -88,7 +90,7 @@ def _run(kind: str, n_topics: int, rate: float, seconds: float, payload: int) ->
     pub_node.destroy_node()
     sub_node.destroy_node()
     context.try_shutdown()
-    return n, cpu
+    return n, cpu, type(executor).__name__
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -107,13 +109,13 @@ def main(argv: list[str] | None = None) -> int:
           f"{args.seconds:g} s per executor")
     base = None
     for kind in KINDS:
-        n, cpu = _run(kind, args.topics, args.rate, args.seconds, args.payload)
+        n, cpu, name = _run(kind, args.topics, args.rate, args.seconds, args.payload)
         if kind == "none":
             base = cpu
             print(f"publisher alone: {100 * cpu / args.seconds:.1f} % of a core")
             continue
         per = (cpu - (base or 0.0)) / max(n, 1)
-        print(f"{kind:6s}: {n} messages, {1e6 * per:7.0f} us of CPU per message "
+        print(f"{name:22s}: {n} messages, {1e6 * per:7.0f} us of CPU per message "
               f"({100 * (cpu - (base or 0.0)) / args.seconds:.1f} % of a core)")
     return 0
 

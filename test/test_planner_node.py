@@ -446,6 +446,23 @@ def test_a_mapper_without_frames_gets_the_spin_again_a_bounded_number_of_times(r
     assert planner.respins == 2
 
 
+def test_an_aborted_respin_is_not_remembered_as_a_failed_goal(ros_ctx):
+    from ap_msgs_py.runtime import spin_until
+    from ap_msgs_py.status import STATUS_ABORTED, make_goal_status
+
+    planner, helper, ex = _setup(ros_ctx, wait_train_steps=50, respin_after_s=0.3,
+                                 max_respins=1, wait_stall_s=30.0)
+    sim = FakeSim(helper, auto_succeed=False)
+    mapper = FakeMapper(helper)
+    mapper.steps, mapper.total, mapper.frames = 0, 0, 0
+    assert spin_until(ex, lambda: len(sim.trajectories) >= 1, 10.0)
+    tid = sim.trajectories[0][0]
+    sim.status_pub.publish(make_goal_status(tid, STATUS_ABORTED))
+    assert spin_until(ex, lambda: planner.sim_done, 3.0)
+    assert planner.respins == 1 and planner.aborted == 0
+    assert len(planner.pi.guard.memory.goals) == 0
+
+
 def test_a_mapper_with_frames_is_not_given_the_spin_again(ros_ctx):
     from ap_msgs_py.runtime import spin_until
 

@@ -126,6 +126,8 @@ class PlannerNode(Node):
         """Since when (monotonic) the mapper reports no frame while the planner waits on it."""
         self.respins = 0
         """Spins in place flown again because the mapper had no frame."""
+        self._respin_id = 0
+        """Trajectory id of the last of them (0: none); like the initial spin, no goal."""
         self._spin_builder = TrajectoryBuilder(cfg.timing, cfg.yaw, cfg.minsnap)
         self._steps_published: int | None = 0  # mapper_total_steps when the trajectory was sent
         self._steps_sim_done = 0  # ... and when its flight ended
@@ -222,7 +224,7 @@ class PlannerNode(Node):
             return
         if tid == self.expected_id and is_terminal(status) and not self.sim_done:
             core = self.pi if self.pi is not None else self.baseline
-            if status == STATUS_ABORTED and core is not None and tid != 0:
+            if status == STATUS_ABORTED and core is not None and tid not in (0, self._respin_id):
                 core.guard.trajectory_failed(self.iteration, "the vehicle aborted its trajectory")
                 self.aborted += 1
                 self.get_logger().warning(
@@ -399,6 +401,7 @@ class PlannerNode(Node):
             return False
         tid = self._send(cand.trajectory, cand.waypoints)
         if tid is not None:
+            self._respin_id = tid  # not a goal of the planner: a failure is not remembered
             self.get_logger().warning(
                 f"the mapper has no frame {cfg.respin_after_s:g} s after the flight ended "
                 f"(lost before its readers were matched, or not reaching it?): flying the spin "
@@ -414,7 +417,7 @@ class PlannerNode(Node):
             f" s after its end (is the simulator or vehicle running?); counting it as aborted"
         )
         core = self.pi if self.pi is not None else self.baseline
-        if core is not None:
+        if core is not None and self.expected_id != self._respin_id:
             core.guard.trajectory_failed(self.iteration, "no status from the vehicle")
         self.status_deadline = math.inf
         self._flight_ended()
