@@ -136,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:  # noqa: PLR0915 - one linear sc
     latencies: list[float] = []
     figures: dict[str, str] = {}
     diag_times: list[float] = []
+    diag_stamps: list[float] = []
 
     def on_reply(msg: PointCloud2) -> None:
         t0 = sent.pop(stamp_to_ns(msg.header.stamp), None)
@@ -147,6 +148,7 @@ def main(argv: list[str] | None = None) -> int:  # noqa: PLR0915 - one linear sc
         if fig:
             figures.update(fig)
             diag_times.append(time.monotonic())
+            diag_stamps.append(stamp_to_ns(msg.header.stamp) * 1e-9)
 
     node.create_subscription(PointCloud2, topics.RENDER_INFO, on_reply, qos("reliable"))
     node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diag, qos("reliable"))
@@ -252,8 +254,14 @@ def main(argv: list[str] | None = None) -> int:  # noqa: PLR0915 - one linear sc
           f"malloc_arena_max {figures.get('malloc_arena_max', '-')}")
     if len(diag_times) > 1:
         gaps = np.diff(diag_times)
+        sgaps = np.diff(diag_stamps)
         print(f"  mapper diagnostics: {len(diag_times)} messages, gap p50 {np.median(gaps):.2f}"
-              f" s, max {gaps.max():.2f} s")
+              f" s, max {gaps.max():.2f} s (as received); between their stamps p50 "
+              f"{np.median(sgaps):.2f} s, max {sgaps.max():.2f} s (as published)")
+        long = [(diag_times[i] - t_start, g) for i, g in enumerate(gaps) if g > 5.0]
+        if long:
+            print("  diagnostics gaps over 5 s (received; s into the run: gap): "
+                  + ", ".join(f"{t:.0f}: {g:.1f}" for t, g in long))
     print("  RSS samples (s: MiB): " + ", ".join(f"{t:.0f}: {r:.1f}" for t, r in rss))
     warm = max(args.warmup_s, full_at if full_at is not None else 0.0)
     after = [r for t, r in rss if t >= warm]

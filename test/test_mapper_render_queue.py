@@ -223,3 +223,85 @@ def test_requests_queue_bounded_stale_dropped_and_ingestion_goes_on_during_a_ren
     fig = figures()
     assert int(fig["dropped_requests_stale"]) == 3 and int(fig["dropped_requests"]) == 4
     assert int(fig["snapshot_step"]) >= steps0
+
+
+@pytest.mark.ros
+def test_frames_are_integrated_off_the_executor_and_a_flood_is_bounded(
+    ros_ctx, monkeypatch
+) -> None:
+    """Ingestion runs on its own thread: while it is seconds behind, the executor still
+    publishes diagnostics on time, the queue stays at ingest_queue_size with the oldest
+    frames dropped and counted, and a save integrates what was queued first."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PoseStamped
+    from sensor_msgs.msg import CameraInfo, Image
+
+    import ap_mapper.node as mapper_node
+    from ap_msgs_py import topics
+    from ap_msgs_py.camera import CameraModel, model_to_camera_info
+    from ap_msgs_py.diagnostics import diagnostics_to_figures
+    from ap_msgs_py.geometry import matrix_to_pose_stamped
+    from ap_msgs_py.image import array_to_image
+    from ap_msgs_py.runtime import parameters_from_dict, qos, spin_until
+
+    gate = threading.Event()
+    threads: list[str] = []
+    real = mapper_node.observation_to_frame
+
+    def gated(m, cam):
+        threads.append(threading.current_thread().name)
+        gate.wait(30.0)
+        return real(m, cam)
+
+    monkeypatch.setattr(mapper_node, "observation_to_frame", gated)
+    context, executor = ros_ctx
+    node = mapper_node.MapperNode(context=context, parameter_overrides=parameters_from_dict(
+        {**PARAMS, "ingest_queue_size": 3, "train_enabled": False}))
+    executor.add_node(node)
+    io = rclpy.create_node("ingest_flood_io", context=context)
+    executor.add_node(io)
+    pubs = {k: io.create_publisher(Image, t, qos("sensor")) for k, t in (
+        ("color", topics.COLOR), ("depth", topics.DEPTH), ("semantic", topics.SEMANTIC))}
+    pose_pub = io.create_publisher(PoseStamped, topics.CAMERA_POSE, qos("sensor"))
+    info_pub = io.create_publisher(CameraInfo, topics.CAMERA_INFO, qos("latched"))
+    diags: list[float] = []
+    figs: list[dict] = []
+
+    def on_diag(msg):
+        fig = diagnostics_to_figures(msg).get("ap_mapper")
+        if fig:
+            diags.append(time.monotonic())
+            figs.append(fig)
+
+    io.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diag, qos("reliable"))
+    K = intrinsics(W, H, 90.0)
+    info_pub.publish(model_to_camera_info(CameraModel(W, H, K)))
+    assert spin_until(executor, lambda: node.have_camera_info, 10.0)
+    poses = spin_poses([0.0, 0.0, 1.2], 8)
+    n = 8
+    for i in range(n):
+        f = ROOM.render(W, H, K, poses[i])
+        stamp = (100 + i) * 1_000_000_000
+        pubs["color"].publish(array_to_image(f.rgb, "rgb8", stamp, "camera"))
+        pubs["depth"].publish(array_to_image(f.depth, "32FC1", stamp, "camera"))
+        pubs["semantic"].publish(array_to_image(f.semantic, "mono16", stamp, "camera"))
+        pose_pub.publish(matrix_to_pose_stamped(poses[i], stamp, "map"))
+        if i == 0:  # the ingestion thread takes the first frame and is held there
+            assert spin_until(executor, lambda: len(threads) == 1, 10.0)
+        spin_until(executor, lambda: False, 0.05)
+    # One frame held by the gated ingestion thread, 3 queued, the 4 oldest of the rest gone.
+    assert spin_until(executor, lambda: node.sync.matched == n, 10.0)
+    assert spin_until(executor, lambda: node.frames_overflow == n - 1 - 3, 5.0)
+    assert len(node._ingest_queue) == 3 and node.trainer.frames == 0
+    t0 = len(diags)
+    spin_until(executor, lambda: False, 1.0)  # ingestion blocked all along
+    assert len(diags) - t0 >= 5  # period 0.1 s: the executor is not waiting for ingestion
+    assert int(figs[-1]["frames_overflow"]) == 4 and int(figs[-1]["ingest_queue"]) == 3
+    assert int(figs[-1]["dropped"]) == 4
+    assert set(threads) == {"ap_mapper_ingest"}
+    gate.set()
+    assert node.flush_ingest(10.0)  # what a save waits for
+    assert node.trainer.frames == 1 + 3 and len(node._ingest_queue) == 0
+    # the frames kept are the first (taken before the flood) and the 3 newest
+    assert list(node.trainer.frame_stamps // 10**9) == [100, 105, 106, 107]

@@ -43,6 +43,13 @@ class MapperConfig:
     the training data, and a reader queue of the usual 10 overflows, losing a frame uncounted
     in DDS, when ingestion stalls for 10 frame periods (0.6 s at the tiny profile's rate; a
     resumed run lost one that way under load). 50 frames of the default profile are ~8 MB."""
+    ingest_queue_size: int = 16
+    """Paired frames waiting for the ingestion thread (decoding, downsampling, keyframe store,
+    observed voxels); when full the oldest is dropped (counted as ``frames_overflow`` and in
+    ``dropped``, logged at most every 5 s): ingestion is behind the camera. The executor's
+    callbacks only pair messages and queue frames, so diagnostics and render requests never
+    wait behind ingestion (bench_load.py at 4x the frame rate starved diagnostics for up to
+    75 s when frames were integrated in the callback)."""
     render_queue_size: int = 4
     """Render requests waiting for the render thread; when full the oldest is dropped
     (counted and logged)."""
@@ -250,7 +257,7 @@ class MapperConfig:
             "recent_frames", "hash_levels", "hash_features", "density_hidden", "head_hidden",
             "geo_features", "train_rays", "train_samples", "render_samples", "occ_update_every",
             "occ_update_cells", "observed_stride", "num_threads", "render_queue_size",
-            "obs_queue_depth",
+            "obs_queue_depth", "ingest_queue_size",
         )
         for name in positive_ints:
             if int(getattr(self, name)) < 1:

@@ -192,6 +192,11 @@ class MapperNode(Node):
         """Durations of the last renders (snapshot to reply), seconds."""
         self.obs_received = 0
         """Observation messages (colour, depth, class, pose) handed to the synchronizer."""
+        self.frames_overflow = 0
+        """Paired frames dropped because the ingestion queue was full (also in dropped)."""
+        self._ingest_queue: deque[dict] = deque()
+        self._ingest_cv = threading.Condition()
+        self._ingest_busy = False
         self._drop_lock = threading.Lock()
         self._save_lock = threading.Lock()
         self._queue: deque[RenderJob] = deque()
@@ -250,6 +255,12 @@ class MapperNode(Node):
         self._render_thread = threading.Thread(target=self._render_loop,
                                                name="ap_mapper_render", daemon=True)
         self._render_thread.start()
+        # Frames are decoded, downsampled, stored and marked on a thread of their own: the
+        # executor's callbacks stay short, so under a flood of frames the diagnostics timer
+        # and render requests are not queued behind seconds of ingestion.
+        self._ingest_thread = threading.Thread(target=self._ingest_loop,
+                                               name="ap_mapper_ingest", daemon=True)
+        self._ingest_thread.start()
         # The maps (occupancy slice, voxels) and periodic checkpoints are built on a thread of
         # their own, not in executor callbacks: the node then needs no executor thread beyond
         # the one that ingests frames, and spins on the light executor (see main()).
@@ -263,11 +274,19 @@ class MapperNode(Node):
 
     # ------------------------------------------------------------------ lifecycle
     def close(self) -> None:
-        """Stop the training and render threads (called before destroy_node)."""
+        """Stop the worker threads (called before destroy_node).
+
+        Frames already received are integrated first (for at most 2 s), so a checkpoint the
+        launcher saves afterwards holds them.
+        """
+        self.flush_ingest(2.0)
         self._stop.set()
         with self._queue_cv:
             self._queue_cv.notify_all()
-        for thread in (self._thread, self._render_thread, self._maps_thread):
+        with self._ingest_cv:
+            self._ingest_cv.notify_all()
+        for thread in (self._thread, self._render_thread, self._maps_thread,
+                       self._ingest_thread):
             if thread.is_alive():
                 thread.join(timeout=10.0)
 
@@ -324,7 +343,7 @@ class MapperNode(Node):
             self._drop("camera_info", str(err))
             return
         while self._awaiting_info:
-            self._ingest(self._awaiting_info.popleft())
+            self._enqueue_frame(self._awaiting_info.popleft())
 
     def _on_obs(self, key: str, msg) -> None:
         with self._drop_lock:
@@ -345,7 +364,58 @@ class MapperNode(Node):
                            f"{_AWAIT_INFO_FRAMES} frames")
             self._awaiting_info.append(matched)
             return
-        self._ingest(matched)
+        self._enqueue_frame(matched)
+
+    def _enqueue_frame(self, matched: dict) -> None:
+        """Queue a paired frame for the ingestion thread (the oldest gives way when full)."""
+        old = None
+        with self._ingest_cv:
+            if len(self._ingest_queue) >= self.cfg.ingest_queue_size:
+                old = self._ingest_queue.popleft()
+            self._ingest_queue.append(matched)
+            self._ingest_cv.notify_all()
+        if old is not None:
+            with self._drop_lock:
+                self.dropped += 1
+                self.frames_overflow += 1
+                n = self.frames_overflow
+            stamp = old["depth"].header.stamp
+            self.get_logger().warning(
+                f"dropped frame at {stamp.sec}.{stamp.nanosec:09d}: ingestion queue full "
+                f"({self.cfg.ingest_queue_size} waiting), frames arrive faster than they are "
+                f"integrated; the oldest gives way ({n} so far, frames_overflow)",
+                throttle_duration_sec=5.0)
+
+    def _ingest_loop(self) -> None:
+        while True:
+            with self._ingest_cv:
+                while not self._ingest_queue and not self._stop.is_set():
+                    self._ingest_cv.wait(0.5)
+                if self._stop.is_set():
+                    return
+                matched = self._ingest_queue.popleft()
+                self._ingest_busy = True
+            try:
+                self._ingest(matched)
+            except Exception as err:  # noqa: BLE001 -- keep ingesting, count the frame
+                stamp = matched["depth"].header.stamp
+                self._drop(f"frame at {stamp.sec}.{stamp.nanosec:09d}",
+                           f"ingestion failed: {err!r}")
+            finally:
+                with self._ingest_cv:
+                    self._ingest_busy = False
+                    self._ingest_cv.notify_all()
+
+    def flush_ingest(self, timeout_s: float) -> bool:
+        """Wait until every queued frame is integrated (at most ``timeout_s``); True if so."""
+        deadline = time.monotonic() + timeout_s
+        with self._ingest_cv:
+            while self._ingest_queue or self._ingest_busy:
+                left = deadline - time.monotonic()
+                if left <= 0 or not self._ingest_thread.is_alive():
+                    return False
+                self._ingest_cv.wait(left)
+        return True
 
     def _ingest(self, matched: dict) -> None:
         stamp = matched["depth"].header.stamp
@@ -510,6 +580,8 @@ class MapperNode(Node):
             "frames": self.trainer.frames,
             "keyframes": len(self.trainer.keyframes),
             "dropped": self.dropped,
+            "frames_overflow": self.frames_overflow,
+            "ingest_queue": len(self._ingest_queue),
             "dropped_requests": self.dropped_requests,
             **{f"dropped_requests_{k}": v for k, v in self.dropped_by_reason.items()},
             "requests_received": self.requests_received,
@@ -568,6 +640,8 @@ class MapperNode(Node):
         """Save a checkpoint to cfg.checkpoint_path; returns the path."""
         if not self.cfg.checkpoint_path:
             raise MapperError("checkpoint_path is empty: set the parameter to save checkpoints")
+        # Frames received before the save are in it (unless ingestion is seconds behind).
+        self.flush_ingest(5.0)
         with self._save_lock:  # a request and the periodic save write the same file
             return str(save_checkpoint(self.trainer, self.cfg.checkpoint_path))
 
@@ -592,9 +666,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     Returns:
         The exit status.
     """
-    # One light executor thread: training, renders, maps and periodic checkpoints have their
-    # own threads, so what runs in callbacks is ingestion, queuing render requests,
-    # diagnostics and a checkpoint on request (its seconds are covered by obs_queue_depth).
+    # One light executor thread: training, renders, ingestion, maps and periodic checkpoints
+    # have their own threads, so what runs in callbacks is pairing messages, queuing frames
+    # and render requests, diagnostics and a checkpoint on request (its seconds are covered
+    # by obs_queue_depth).
     # A multi-threaded executor cost a sixth of the mapper's CPU in flight (session 8).
     return run_nodes([lambda ctx: MapperNode(context=ctx)], argv=argv, light=True)
 
