@@ -258,3 +258,55 @@ def test_lazy_adam_refuses_adam_variants_it_does_not_implement():
     grid(torch.rand(16, 3)).square().sum().backward()
     with pytest.raises(MapperError, match="plain Adam only"):
         opt.step()
+
+
+@needs_native
+@pytest.mark.parametrize("voxel", [0.2, 0.1, 0.07])
+def test_ray_index_kernel_is_bit_identical_to_the_torch_points(native_ops, voxel) -> None:
+    """VoxelIndexer.ray_index: indices and inside flags of o + d t equal flat_index's on the
+    materialised points, for rays leaving the box, points on voxel faces and on its
+    bounds, and the two uses (the march's (R, M+1) ends, the observed grid's (R, 1) ends)."""
+    from ap_mapper.occupancy import ObservedGrid
+
+    grid = ObservedGrid(LO, HI, voxel)
+    gen = torch.Generator().manual_seed(int(voxel * 100))
+    r, k = 700, 90
+    o = torch.rand(r, 3, generator=gen) * (torch.tensor(HI) - torch.tensor(LO)) + torch.tensor(LO)
+    o[:50] = torch.tensor(LO)  # on the lower bounds
+    d = torch.nn.functional.normalize(torch.randn(r, 3, generator=gen), dim=-1)
+    d[50:80] = torch.tensor([1.0, 0.0, 0.0])  # axis-aligned: points on voxel faces
+    t = torch.arange(k, dtype=torch.float32)[None].expand(r, k) * (voxel * 0.5)
+    t = t + torch.rand(r, 1, generator=gen) * 0.01 * (torch.arange(r) % 2)[:, None]
+    for tt in (t.contiguous(), t[:, 20:21].contiguous() * 1.5):
+        grid.use_native = False
+        want = grid.ray_index(o, d, tt)
+        assert torch.equal(want[0], grid.flat_index(o[:, None] + d[:, None] * tt[..., None])[0])
+        grid.use_native = True
+        got = grid.ray_index(o, d, tt)
+        assert got[0].dtype == torch.int64 and got[1].dtype == torch.bool
+        assert torch.equal(got[0], want[0]) and torch.equal(got[1], want[1])
+        assert 0 < int(want[1].sum()) < want[1].numel()  # inside and outside both occur
+
+
+@needs_native
+def test_observed_grid_and_march_agree_with_and_without_the_kernel(native_ops) -> None:
+    """The two callers end up with the same grid counts and march segments either way."""
+    from ap_mapper.occupancy import ObservedGrid
+    from ap_mapper.rendering import Rays, march_rays
+
+    gen = torch.Generator().manual_seed(3)
+    o = torch.rand(400, 3, generator=gen) * 2.0 + 0.5
+    d = torch.nn.functional.normalize(torch.randn(400, 3, generator=gen), dim=-1)
+    ranges = torch.rand(400, generator=gen) * 4.0
+    hit = torch.rand(400, generator=gen) > 0.3
+    out = []
+    for native in (False, True):
+        g = ObservedGrid(LO, HI, 0.2)
+        g.use_native = native
+        g.integrate(o, d, ranges, hit)
+        rays = Rays(o, d, torch.ones(400))
+        m = march_rays(rays, g, near=0.05, far=6.0)
+        out.append((g.observed.clone(), g.hits.clone(), g.passes.clone(), m.idx, m.inside))
+    for a, b in zip(*out, strict=True):
+        assert torch.equal(a, b)
+    assert int(out[0][1].sum()) > 0 and int(out[0][2].sum()) > 0

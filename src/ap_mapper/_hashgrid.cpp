@@ -1,6 +1,6 @@
-// CPU kernels of the mapper's hash grid (ap_mapper.hashgrid) and of the row-sparse Adam step
-// of its tables (ap_mapper.optim). Built and loaded at run time by ap_mapper._native; every
-// kernel has a plain-torch twin that gives the same results (tests: test/test_hashgrid_native.py).
+// CPU kernels of the mapper's hash grid (ap_mapper.hashgrid), of the row-sparse Adam step
+// of its tables (ap_mapper.optim) and of voxel indices along rays (ap_mapper.occupancy).
+// Built and loaded at run time by ap_mapper._native; every kernel has a plain-torch twin that gives the same results (tests: test/test_hashgrid_native.py).
 //
 // Arithmetic is written to repeat the torch path's operation by operation (built with
 // -ffp-contract=off, no fast-math): the lattice coordinates, the corner indices and the
@@ -304,6 +304,62 @@ int64_t sparse_adam(at::Tensor param, at::Tensor grad, at::Tensor exp_avg, at::T
   return count;
 }
 
+
+// Flat voxel index of the points o + d * t along rays (VoxelIndexer.ray_index): (R, K) int64
+// indices clamped into the grid and whether each point lies inside. The torch path builds the
+// (R, K, 3) points and runs ten element-wise passes over them; this is one pass with the same
+// float32 operations in the same order (p = o + d * t; floor((p - lo) * inv); the flat index
+// in float32, exact below 2^24 cells), so the results are bit-identical. A non-finite point
+// gets index 0 and counts as outside.
+std::tuple<at::Tensor, at::Tensor> ray_index(const at::Tensor& o, const at::Tensor& d,
+                                             const at::Tensor& t, const at::Tensor& lo,
+                                             double inv, int64_t sx, int64_t sy, int64_t sz) {
+  check_cpu_f32(o, "origins");
+  check_cpu_f32(d, "directions");
+  check_cpu_f32(t, "t");
+  check_cpu_f32(lo, "bounds_min");
+  TORCH_CHECK(o.dim() == 2 && o.size(1) == 3 && d.sizes() == o.sizes(),
+              "origins and directions must be (R, 3)");
+  TORCH_CHECK(t.dim() == 2 && t.size(0) == o.size(0), "t must be (R, K)");
+  TORCH_CHECK(lo.numel() == 3, "bounds_min must have 3 elements");
+  TORCH_CHECK(sx > 0 && sy > 0 && sz > 0 && sx * sy * sz < (int64_t(1) << 24),
+              "grid shape must be positive with fewer than 2^24 cells");
+  const int64_t r = o.size(0), k = t.size(1);
+  auto idx = at::empty({r, k}, o.options().dtype(at::kLong));
+  auto inside = at::empty({r, k}, o.options().dtype(at::kBool));
+  const float *po = o.data_ptr<float>(), *pd = d.data_ptr<float>(), *pt = t.data_ptr<float>();
+  const float* plo = lo.data_ptr<float>();
+  int64_t* pi = idx.data_ptr<int64_t>();
+  bool* pin = inside.data_ptr<bool>();
+  const float invf = static_cast<float>(inv);
+  const float hi[3] = {static_cast<float>(sx), static_cast<float>(sy), static_cast<float>(sz)};
+  const float fy = static_cast<float>(sy), fz = static_cast<float>(sz);
+  at::parallel_for(0, r, 64, [&](int64_t begin, int64_t end) {
+    for (int64_t i = begin; i < end; ++i) {
+      const float* oi = po + 3 * i;
+      const float* di = pd + 3 * i;
+      for (int64_t j = 0; j < k; ++j) {
+        const float tv = pt[i * k + j];
+        float g[3];
+        bool in = true, finite = true;
+        for (int c = 0; c < 3; ++c) {
+          const float step = di[c] * tv;
+          const float p = oi[c] + step;
+          float q = std::floor((p - plo[c]) * invf);
+          finite = finite && std::isfinite(q);
+          in = in && (q >= 0.0f) && (q < hi[c]);
+          q = q < 0.0f ? 0.0f : q;
+          q = q > hi[c] - 1.0f ? hi[c] - 1.0f : q;
+          g[c] = q;
+        }
+        const float flat = (g[0] * fy + g[1]) * fz + g[2];
+        pi[i * k + j] = finite ? static_cast<int64_t>(flat) : 0;
+        pin[i * k + j] = finite && in;
+      }
+    }
+  });
+  return {idx, inside};
+}
 }  // namespace
 
 TORCH_LIBRARY(ap_hashgrid, lib) {
@@ -315,10 +371,13 @@ TORCH_LIBRARY(ap_hashgrid, lib) {
   lib.def("sparse_adam(Tensor(a!) param, Tensor(b!) grad, Tensor(c!) exp_avg, "
           "Tensor(d!) exp_avg_sq, Tensor(e!) touched, float lr, float beta1, float beta2, "
           "float eps, float bias_correction1, float bias_correction2_sqrt) -> int");
+  lib.def("ray_index(Tensor o, Tensor d, Tensor t, Tensor lo, float inv, int sx, int sy, "
+          "int sz) -> (Tensor, Tensor)");
 }
 
 TORCH_LIBRARY_IMPL(ap_hashgrid, CPU, lib) {
   lib.impl("encode", &encode);
   lib.impl("scatter", &scatter);
   lib.impl("sparse_adam", &sparse_adam);
+  lib.impl("ray_index", &ray_index);
 }

@@ -225,9 +225,10 @@ class MapperConfig:
     as much CPU, but the rows lose the momentum that keeps moving them between touches, and
     the mapper benchmark learns slower (docs/benchmarks.md, Session 6)."""
     native_kernels: bool = True
-    """Use the compiled CPU kernels of the hash grid and the lazy Adam step (built with the
-    system's g++ on first use and cached; same results as the torch path). False, a failed
-    build or the environment variable AP_MAPPER_NATIVE=0: the plain-torch path."""
+    """Use the compiled CPU kernels of the hash grid, the lazy Adam step and the voxel indices
+    along rays (built with the system's g++ on first use and cached; same results as the
+    torch path). False, a failed build or the environment variable AP_MAPPER_NATIVE=0: the
+    plain-torch path."""
     num_threads: int = 2
     """torch intra-op threads."""
     device: str = "auto"

@@ -53,6 +53,8 @@ class Ensemble(nn.Module):
             )
             for _ in cfg.member_widths
         )
+        for grid in self.grids:
+            grid.use_native = cfg.native_kernels
         self.to(self.device_name)
 
     @property

@@ -7,6 +7,7 @@ from collections.abc import Callable, Sequence
 import torch
 from torch import Tensor, nn
 
+from ap_mapper import _native
 from ap_mapper.errors import MapperError
 
 
@@ -52,6 +53,37 @@ class VoxelIndexer(nn.Module):
         _, sy, sz = self.shape
         flat = (g[..., 0] * sy + g[..., 1]) * sz + g[..., 2]
         return flat.long(), inside
+
+    use_native = True
+    """Use the compiled :meth:`ray_index` kernel where it applies (tests set False)."""
+
+    def ray_index(self, origins: Tensor, directions: Tensor, t: Tensor) -> tuple[Tensor, Tensor]:
+        """:meth:`flat_index` of the points ``origins + directions * t`` along rays.
+
+        The compiled kernel (ap_mapper._native) computes the same float32 operations in one
+        pass without building the (R, K, 3) points, bit-identical to the torch path
+        (test/test_hashgrid_native.py); it serves float32 CPU tensors of grids under 2^24
+        cells, the torch path everything else.
+
+        Args:
+            origins: (R, 3) ray origins, metres.
+            directions: (R, 3) ray directions.
+            t: (R, K) distances along each ray.
+
+        Returns:
+            index (R, K) int64 (clamped into the grid) and inside (R, K) bool.
+        """
+        if self.use_native and self.n_cells < 2**24 and all(
+            a.device.type == "cpu" and a.dtype == torch.float32 for a in (origins, directions, t)
+        ):
+            ops = _native.ops()
+            if ops is not None:
+                return ops.ray_index(
+                    origins.detach().contiguous(), directions.detach().contiguous(),
+                    t.detach().contiguous(), self.bounds_min, 1.0 / self.voxel_size, *self.shape,
+                )
+        pts = origins[:, None, :] + directions[:, None, :] * t[..., None]
+        return self.flat_index(pts)
 
     def centers(self) -> Tensor:
         """(n_cells, 3) voxel centres in flat-index order, metres."""
@@ -178,13 +210,12 @@ class ObservedGrid(VoxelIndexer):
         n = int(torch.ceil(ranges.max() / step).item()) + 1
         t = torch.arange(n, device=origins.device, dtype=origins.dtype) * step  # (S,)
         t = torch.minimum(t[None, :], ranges[:, None])  # (R, S)
-        pts = origins[:, None, :] + directions[:, None, :] * t[..., None]
-        idx, inside = self.flat_index(pts)
+        idx, inside = self.ray_index(origins, directions, t)
         self.observed[idx[inside]] = True
         # Passes: each ray counts once in every voxel it crossed before the one it ended in.
         first = torch.ones_like(inside)
         first[:, 1:] = idx[:, 1:] != idx[:, :-1]
-        end, end_inside = self.flat_index(origins + directions * ranges[:, None])
+        end, end_inside = (a[:, 0] for a in self.ray_index(origins, directions, ranges[:, None]))
         before = inside & first & (idx != end[:, None])
         self.passes.index_add_(
             0, idx[before], torch.ones_like(idx[before], dtype=torch.int32)

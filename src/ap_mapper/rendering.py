@@ -258,8 +258,7 @@ def march_rays(
     seg_len = (torch.minimum(edges[:, 1:], t1[:, None]) - seg_lo).clamp(min=0.0)  # (R, M)
     # A segment spans at most two voxels: those of its end points (clipped to the ray's exit).
     ends = torch.minimum(edges, t1[:, None])
-    pts = rays.origins[:, None, :] + rays.directions[:, None, :] * ends[..., None]
-    idx, inside = grid.flat_index(pts)  # (R, M+1)
+    idx, inside = grid.ray_index(rays.origins, rays.directions, ends)  # (R, M+1)
     return RayMarch(t0, seg_lo, seg_len, idx, inside)
 
 

@@ -47,6 +47,7 @@ class Trainer:
         self.ensemble = Ensemble(cfg, device)
         self.device = self.ensemble.device_name
         self.observed = ObservedGrid(cfg.bounds_min, cfg.bounds_max, cfg.voxel_size)
+        self.observed.use_native = cfg.native_kernels
         self.keyframes = KeyframeStore(
             cfg.max_keyframes, cfg.train_width, cfg.train_height, cfg.num_classes,
             n_members=self.ensemble.n_members, recent_frames=cfg.recent_frames,
