@@ -354,14 +354,19 @@ def training_rates(run: RunResult, time_scale: float = 1.0) -> dict[str, float]:
     arriving, the simulator rendering them on the same cores); ``wait_steps_per_s``: steps
     while the planner waited after a flight (no frames: the idle rate); ``flight_share``:
     their ratio; ``wall_per_flight``: wall time per iteration over the simulated flight time
-    (flight wall time x ``time_scale``), 1 = real time. Iteration 1 (after the initial
-    training) is left out of the rates; nan where nothing was recorded (older runs).
+    (flight wall time x ``time_scale``), 1 = real time. A row's flight and its steps are the
+    same flight (iterations.csv); the last row's flight steps are not measured (the run ended
+    before the next plan) and the start's spin is not a planned flight, so the flight rate
+    is over rows 1 .. n-1. Iteration 1 waited for the initial training and is left out of
+    the waiting rate. nan where nothing was recorded (older runs).
     """
-    rows = [r for r in run.iterations if r.iteration > 1]
-    fs = sum(r.flight_steps for r in rows)
-    ft = sum(r.flight_s for r in rows)
-    ws = sum(r.wait_steps for r in rows)
-    wt = sum(r.train_s for r in rows)
+    rows = list(run.iterations)
+    flights = [r for r in rows[:-1] if r.iteration > 0]
+    waits = [r for r in rows if r.iteration > 1]
+    fs = sum(r.flight_steps for r in flights)
+    ft = sum(r.flight_s for r in flights)
+    ws = sum(r.wait_steps for r in waits)
+    wt = sum(r.train_s for r in waits)
     flight = fs / ft if ft > 0 and fs > 0 else math.nan
     wait = ws / wt if wt > 0 and ws > 0 else math.nan
     t = time_split(run)

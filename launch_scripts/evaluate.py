@@ -190,10 +190,11 @@ def iteration_rows(events: Sequence[Any], end: RunEnd | None = None) -> tuple[It
     The monitor records an event when the planner publishes iteration ``k``: its chosen
     candidate's information and its timings (``train_wait_s``, ``render_s``, ``plan_s``),
     with the state *before* flying it. A row holds the state *after* the flight, as the
-    report's schema says: distance flown, objects found, train steps and ``flight_s`` are taken
-    from the next event (whose planner measured the flight before planning again), and for the
-    last iteration from ``end`` (the end of the run; without it, from the event itself, with
-    no flight time). ``elapsed_s`` is the time the iteration was planned.
+    report's schema says: distance flown, objects found, train steps, ``flight_s`` and
+    ``flight_steps`` are taken from the next event (whose planner measured the flight before
+    planning again), and for the last iteration from ``end`` (the end of the run; without it,
+    from the event itself, with no flight time; its flight's steps are unknown: 0).
+    ``elapsed_s`` is the time the iteration was planned.
 
     Row 0 is the start of the run (the initial spin; no information): when the planner's
     iteration 0 was not recorded it is added, holding the state the first planned iteration
@@ -233,6 +234,7 @@ def iteration_rows(events: Sequence[Any], end: RunEnd | None = None) -> tuple[It
     distance = 0.0
     for i, (iteration, ev) in enumerate(kept):
         p = dict(getattr(ev, "planner", None) or {})
+        nxt = dict(getattr(kept[i + 1][1], "planner", None) or {}) if i + 1 < len(kept) else {}
         if i + 1 < len(kept):
             after = _event_state(kept[i + 1][1])
         else:
@@ -257,7 +259,8 @@ def iteration_rows(events: Sequence[Any], end: RunEnd | None = None) -> tuple[It
                 render_s=max(0.0, _number(p, "render_s", 0.0)),
                 plan_s=max(0.0, _number(p, "plan_s", 0.0)),
                 flight_s=after.flight_s,
-                flight_steps=int(max(0.0, _number(p, "flight_steps", 0.0))),
+                # the next planner measured this flight (0: the last one, not measured)
+                flight_steps=int(max(0.0, _number(nxt, "flight_steps", 0.0))),
                 wait_steps=int(max(0.0, _number(p, "wait_steps", 0.0))),
             )
         )

@@ -101,9 +101,11 @@ class IterationRow:
     flight_s: float = 0.0
     """Wall time of this iteration's flight, seconds."""
     flight_steps: int = 0
-    """Mapper training steps during that flight (while its frames arrived)."""
+    """Mapper training steps during that flight (while its frames arrived); 0 where not
+    measured (the run's last flight)."""
     wait_steps: int = 0
-    """Mapper training steps while the planner waited after the flight."""
+    """Mapper training steps while the planner waited for this iteration's training (after
+    the previous flight): the steps of ``train_s``."""
 
     def __post_init__(self) -> None:
         if self.distance_m < 0 or self.objects_found < 0 or self.train_steps < 0:

@@ -282,14 +282,16 @@ def test_bench_explore_training_rates_and_real_time_factor():
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
     # Iterations 30 s apart: 10 s of flight with 50 steps, 12 s of waiting with 120 steps.
+    # The last flight's steps are unknown (0 in iterations.csv) and iteration 1's wait is the
+    # initial training: both left out.
     rows = tuple(
         SimpleNamespace(iteration=i, elapsed_s=30.0 * i, train_s=12.0, render_s=3.0,
-                        plan_s=1.0, flight_s=10.0, flight_steps=50 if i > 1 else 999,
+                        plan_s=1.0, flight_s=10.0, flight_steps=50 if i < 4 else 0,
                         wait_steps=120 if i > 1 else 999)
         for i in range(1, 5)
     )
     q = bench.training_rates(SimpleNamespace(iterations=rows), time_scale=2.0)
-    assert q["flight_steps_per_s"] == pytest.approx(5.0)  # iteration 1 left out
+    assert q["flight_steps_per_s"] == pytest.approx(5.0)
     assert q["wait_steps_per_s"] == pytest.approx(10.0)
     assert q["flight_share"] == pytest.approx(0.5)
     assert q["wall_per_flight"] == pytest.approx(30.0 / 20.0)  # 10 s wall = 20 s simulated

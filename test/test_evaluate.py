@@ -88,13 +88,15 @@ def _events():
         planner={"best_pi": "0.5", "reference_pi": "0.3", "pi_rgb": "0.1", "pi_depth": "0.2",
                  "pi_semantic": "0.05",
                  "pi_occupancy": "0.02", "objects_found": "2", "train_wait_s": "1.5",
-                 "render_s": "0.7", "plan_s": "0.2", "flight_s": "9.9", "terminated": "false"},
-        mapper={"steps_per_s": "12.5"}, sim={},  # flight_s 9.9: the spin, before iteration 1
+                 "render_s": "0.7", "plan_s": "0.2", "flight_s": "9.9", "flight_steps": "7",
+                 "wait_steps": "93", "terminated": "false"},
+        mapper={"steps_per_s": "12.5"}, sim={},  # flight 9.9 s, 7 steps: the spin, before it
     )
     second = SimpleNamespace(
         iteration=2, elapsed_s=20.0, distance_m=4.5, train_steps=210,
         planner={"best_pi": "0.05", "pi_rgb": "nan", "objects_found": "3", "render_s": "x",
-                 "flight_s": "4.0", "terminated": "true"},
+                 "flight_s": "4.0", "flight_steps": "20", "wait_steps": "90",
+                 "terminated": "true"},
         mapper={}, sim={},
     )
     return [first, second]
@@ -187,6 +189,10 @@ def test_report_with_checkpoint(scene, checkpoint, tmp_path):
     assert [r.objects_found for r in rows] == [2, 3, 4]
     assert [r.train_steps for r in rows] == [100, 210, 400]
     assert [r.flight_s for r in rows] == [9.9, 4.0, 3.0]
+    # a flight's steps go with its time (the next planner measured both); the last flight's
+    # are unknown; the waiting steps are those of the row's own wait (train_s)
+    assert [r.flight_steps for r in rows] == [7, 20, 0]
+    assert [r.wait_steps for r in rows[1:]] == [93, 90]
     assert [r.elapsed_s for r in rows] == [0.0, 10.0, 20.0]
 
 

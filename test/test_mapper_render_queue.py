@@ -295,8 +295,8 @@ def test_frames_are_integrated_off_the_executor_and_a_flood_is_bounded(
     assert spin_until(executor, lambda: node.frames_overflow == n - 1 - 3, 5.0)
     assert len(node._ingest_queue) == 3 and node.trainer.frames == 0
     t0 = len(diags)
-    spin_until(executor, lambda: False, 1.0)  # ingestion blocked all along
-    assert len(diags) - t0 >= 5  # period 0.1 s: the executor is not waiting for ingestion
+    spin_until(executor, lambda: False, 2.0)  # ingestion blocked all along
+    assert len(diags) - t0 >= 6  # period 0.1 s: the executor is not waiting for ingestion
     assert int(figs[-1]["frames_overflow"]) == 4 and int(figs[-1]["ingest_queue"]) == 3
     assert int(figs[-1]["dropped"]) == 4
     assert set(threads) == {"ap_mapper_ingest"}

@@ -386,12 +386,16 @@ class MapperNode(Node):
                 f"integrated; the oldest gives way ({n} so far, frames_overflow)",
                 throttle_duration_sec=5.0)
 
+    def _wait_for_work(self, queue: deque, cv: threading.Condition) -> bool:
+        """Under ``cv``: wait until ``queue`` holds an item (True) or the node stops (False)."""
+        while not queue and not self._stop.is_set():
+            cv.wait(0.5)
+        return not self._stop.is_set()
+
     def _ingest_loop(self) -> None:
         while True:
             with self._ingest_cv:
-                while not self._ingest_queue and not self._stop.is_set():
-                    self._ingest_cv.wait(0.5)
-                if self._stop.is_set():
+                if not self._wait_for_work(self._ingest_queue, self._ingest_cv):
                     return
                 matched = self._ingest_queue.popleft()
                 self._ingest_busy = True
@@ -497,9 +501,7 @@ class MapperNode(Node):
         torch.set_num_threads(self.cfg.num_threads)
         while not self._stop.is_set():
             with self._queue_cv:
-                while not self._queue and not self._stop.is_set():
-                    self._queue_cv.wait(0.5)
-                if self._stop.is_set():
+                if not self._wait_for_work(self._queue, self._queue_cv):
                     return
                 job = self._queue.popleft()
                 self._rendering = job
