@@ -1,6 +1,7 @@
 // CPU kernels of the mapper's hash grid (ap_mapper.hashgrid), of the row-sparse Adam step
 // of its tables (ap_mapper.optim) and of voxel indices along rays (ap_mapper.occupancy).
-// Built and loaded at run time by ap_mapper._native; every kernel has a plain-torch twin that gives the same results (tests: test/test_hashgrid_native.py).
+// Built and loaded at run time by ap_mapper._native; every kernel has a plain-torch twin that
+// gives the same results (tests: test/test_hashgrid_native.py).
 //
 // Arithmetic is written to repeat the torch path's operation by operation (built with
 // -ffp-contract=off, no fast-math): the lattice coordinates, the corner indices and the
@@ -304,7 +305,6 @@ int64_t sparse_adam(at::Tensor param, at::Tensor grad, at::Tensor exp_avg, at::T
   return count;
 }
 
-
 // Flat voxel index of the points o + d * t along rays (VoxelIndexer.ray_index): (R, K) int64
 // indices clamped into the grid and whether each point lies inside. The torch path builds the
 // (R, K, 3) points and runs ten element-wise passes over them; this is one pass with the same
@@ -360,6 +360,7 @@ std::tuple<at::Tensor, at::Tensor> ray_index(const at::Tensor& o, const at::Tens
   });
   return {idx, inside};
 }
+
 }  // namespace
 
 TORCH_LIBRARY(ap_hashgrid, lib) {
