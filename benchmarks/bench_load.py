@@ -248,7 +248,8 @@ def main(argv: list[str] | None = None) -> int:  # noqa: PLR0915 - one linear sc
           f"{figures.get('keyframes', '-')} of {max_kf} (full at "
           f"{'-' if full_at is None else f'{full_at:.0f} s'}), sync dropped "
           f"{figures.get('obs_dropped', '-')}, pending {figures.get('obs_pending', '-')}, "
-          f"frames dropped {figures.get('dropped', '-')}")
+          f"frames dropped {figures.get('dropped', '-')} (of them with the ingestion queue "
+          f"full: {figures.get('frames_overflow', '-')})")
     steps = int(figures.get("train_steps", 0))
     print(f"  training: {steps} steps in {t_run:.0f} s ({steps / t_run:.2f}/s overall); "
           f"malloc_arena_max {figures.get('malloc_arena_max', '-')}")

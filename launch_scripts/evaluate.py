@@ -234,11 +234,12 @@ def iteration_rows(events: Sequence[Any], end: RunEnd | None = None) -> tuple[It
     distance = 0.0
     for i, (iteration, ev) in enumerate(kept):
         p = dict(getattr(ev, "planner", None) or {})
-        nxt = dict(getattr(kept[i + 1][1], "planner", None) or {}) if i + 1 < len(kept) else {}
         if i + 1 < len(kept):
             after = _event_state(kept[i + 1][1])
+            nxt = dict(getattr(kept[i + 1][1], "planner", None) or {})
         else:
             after = end if end is not None else _event_state(ev)._replace(flight_s=0.0)
+            nxt = {}
         distance = max(distance, after.distance_m, 0.0)
         rows.append(
             IterationRow(

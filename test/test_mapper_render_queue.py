@@ -231,7 +231,7 @@ def test_frames_are_integrated_off_the_executor_and_a_flood_is_bounded(
 ) -> None:
     """Ingestion runs on its own thread: while it is seconds behind, the executor still
     publishes diagnostics on time, the queue stays at ingest_queue_size with the oldest
-    frames dropped and counted, and a save integrates what was queued first."""
+    frames dropped and counted, and a flush (what a save waits for) integrates the rest."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped

@@ -262,8 +262,8 @@ class MapperNode(Node):
                                                name="ap_mapper_ingest", daemon=True)
         self._ingest_thread.start()
         # The maps (occupancy slice, voxels) and periodic checkpoints are built on a thread of
-        # their own, not in executor callbacks: the node then needs no executor thread beyond
-        # the one that ingests frames, and spins on the light executor (see main()).
+        # their own, not in executor callbacks: the node's callbacks stay short, and it spins
+        # on the light executor (see main()).
         self._maps_thread = threading.Thread(target=self._maps_loop, name="ap_mapper_maps",
                                              daemon=True)
         self._maps_thread.start()
