@@ -338,6 +338,38 @@ def test_distance_cost_ignores_a_floor_of_disagreement_a_discount_does_not():
     assert chosen_disc[0] == far and chosen_disc[1] != far
 
 
+def test_spread_boundary_goals_reach_every_stretch_of_unknown_space():
+    # A long unknown band along the east (x > 1 m) and a small unknown pocket at the west
+    # wall (a doorway's worth): random boundary goals mostly land along the band, spread ones
+    # give the pocket a goal every time.
+    data = np.zeros((30, 30), dtype=np.int8)
+    data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = 100
+    data[:, 20:] = -1
+    data[14:16, 1:3] = -1
+    grid = GridMap(data, 0.2, np.array([-3.0, -3.0, 1.5]))
+    start = np.array([-1.0, -2.0, 1.5])
+    hits = {}
+    for spread in (False, True):
+        hits[spread] = 0
+        for seed in range(10):
+            cfg = PlannerConfig(
+                seed=seed,
+                sampling=SamplingConfig(
+                    n_candidates=8, n_views=3, goal_sampling="mixed", boundary_fraction=0.5,
+                    boundary_distance=0.6, boundary_spread=spread,
+                ),
+            )
+            prop = PIPlanner(cfg).propose(grid, start, 0.0)
+            goals = np.array([c.goal[:2] for c in prop.candidates])
+            assert len(goals) == 8
+            # within 0.6 m (plus a cell) of the pocket's cells at x -2.8..-2.4, y -0.2..0.2
+            hits[spread] += bool(
+                np.any((goals[:, 0] < -1.6) & (np.abs(goals[:, 1]) < 1.0))
+            )
+    assert hits[True] == 10
+    assert hits[False] < 10
+
+
 def test_mixed_goals_reach_for_unknown_space_and_avoid_earlier_goals():
     data = np.zeros((30, 30), dtype=np.int8)
     data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = 100

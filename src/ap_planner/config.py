@@ -361,6 +361,10 @@ class SamplingConfig:
     """Share of the goals drawn near unknown space (``mixed``)."""
     boundary_distance: float = 0.6
     """A reachable cell this close to an unknown cell is near unknown space, m (``mixed``)."""
+    boundary_spread: bool = True
+    """Spread the goals near unknown space apart (farthest-point order) instead of drawing
+    them at random, so each separate stretch of the boundary (a doorway, a corridor's end)
+    gets a candidate before a long stretch gets several (``mixed``)."""
     revisit_radius: float = 1.0
     """Goals this close to an earlier chosen goal are drawn only when no other is left, m
     (``mixed``)."""

@@ -298,6 +298,32 @@ class EntropySource(Protocol):
         ...
 
 
+def spread_order(
+    xy: npt.NDArray[np.float64], n: int, index: npt.NDArray[np.int64]
+) -> npt.NDArray[np.int64]:
+    """``index`` reordered so that its first ``n`` entries are spread over ``xy`` (G, 2).
+
+    Greedy farthest-point order from the first entry (already random): each next pick is
+    the point farthest from those picked, so every separate stretch of the boundary of
+    known space gets a goal before any stretch gets two. The rest keep their order.
+    """
+    g = len(index)
+    if g <= 1 or n <= 1:
+        return index
+    n = min(n, g)
+    picked = np.zeros(g, dtype=bool)
+    order = [0]
+    picked[0] = True
+    d2 = ((xy - xy[0]) ** 2).sum(axis=1)
+    for _ in range(n - 1):
+        d2[picked] = -1.0
+        j = int(np.argmax(d2))
+        order.append(j)
+        picked[j] = True
+        d2 = np.minimum(d2, ((xy - xy[j]) ** 2).sum(axis=1))
+    return np.concatenate([index[order], index[~picked]])
+
+
 def reachable_goal_cells(
     grid: PlanningGrid, paths: ShortestPaths, start_xy: npt.ArrayLike, min_distance: float = 0.0
 ) -> npt.NDArray[np.int64]:
@@ -553,7 +579,8 @@ class PIPlanner:
         """Indices into (G, 2) ``cells`` in the order goals are tried (first N are the sample).
 
         ``uniform``: a random permutation. ``mixed``: first ``boundary_fraction * N`` cells
-        near unknown space, then the others, each in random order, with cells near earlier
+        near unknown space (spread apart by farthest-point order with ``boundary_spread``,
+        else in random order), then the others in random order, with cells near earlier
         goals last; every cell appears once (the tail serves retries and stalls).
         """
         perm = self.rng.permutation(len(cells))
@@ -571,7 +598,10 @@ class PIPlanner:
             to_unknown = ndimage.distance_transform_edt(~grid.unknown) * grid.resolution
             near = to_unknown[cells[perm, 0], cells[perm, 1]] <= s.boundary_distance
         n_boundary = int(round(s.boundary_fraction * s.n_candidates))
-        boundary = np.flatnonzero(near & fresh)[:n_boundary]
+        boundary = np.flatnonzero(near & fresh)
+        if s.boundary_spread:
+            boundary = spread_order(xy[boundary], n_boundary, boundary)
+        boundary = boundary[:n_boundary]
         rest = np.setdiff1d(np.flatnonzero(fresh), boundary, assume_unique=True)
         rest = rest[np.argsort(self.rng.random(len(rest)))]
         stale = np.flatnonzero(~fresh)
