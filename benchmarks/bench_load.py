@@ -57,9 +57,9 @@ def main(argv: list[str] | None = None) -> int:  # noqa: PLR0915 - one linear sc
                    "malloc_trim_period_s=0; repeatable")
     args = p.parse_args(argv)
     if args.domain_id is None:
-        import random
+        from ap_msgs_py.environment import claim_domain
 
-        args.domain_id = random.SystemRandom().randint(101, 232)
+        args.domain_id = claim_domain()
 
     from ap_msgs_py.runtime import configure_environment
 

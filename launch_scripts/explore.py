@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import random
 import signal
 import sys
 import threading
@@ -307,6 +306,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _explore(args: argparse.Namespace) -> int:
+    from ap_msgs_py.environment import claim_domain
     from ap_msgs_py.runtime import configure_environment
     from ap_sim.errors import SimError
     from ap_sim.loaders import load_scene
@@ -328,11 +328,11 @@ def _explore(args: argparse.Namespace) -> int:
         scene = load_scene(args.scene)
     except SimError as err:
         raise LaunchError(f"cannot load scene '{args.scene}': {err}") from err
-    # Domains 101..232 are left to runs (tests use 1..100); random so that runs started at
-    # the same time on one host do not hear each other.
+    # Domains 101..232 are left to runs (tests use 1..100); claimed (a lock per id, held for
+    # the run) so that runs started at the same time on one host never share one.
     domain = args.domain_id
     if domain is None:
-        domain = random.SystemRandom().randint(101, 232)
+        domain = claim_domain()
     configure_environment(domain_id=domain)
     params = node_parameters(
         profile,

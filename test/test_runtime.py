@@ -49,6 +49,36 @@ def test_configure_environment_sets_localhost_profile_and_domain(monkeypatch) ->
         runtime.configure_environment(domain_id=999)
 
 
+def test_claimed_domains_are_never_shared_between_runs(tmp_path) -> None:
+    import subprocess
+    import sys
+
+    from ap_msgs_py.environment import claim_domain
+
+    # Another process holds 3 of the 4 ids of a range: this one gets the fourth, and then
+    # none is left (its own claim counts too).
+    holder = subprocess.Popen(
+        [sys.executable, "-c",
+         "import sys; from ap_msgs_py.environment import claim_domain as c; "
+         f"ids = [c(110, 113, {str(tmp_path)!r}) for _ in range(3)]; "
+         "print(*ids, flush=True); sys.stdin.read()"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+    )
+    try:
+        held = {int(x) for x in holder.stdout.readline().split()}
+        assert len(held) == 3 and held <= {110, 111, 112, 113}
+        mine = claim_domain(110, 113, str(tmp_path))
+        assert mine not in held
+        with pytest.raises(runtime.ConfigError, match="every ROS_DOMAIN_ID"):
+            claim_domain(110, 113, str(tmp_path))
+    finally:
+        holder.communicate("")
+    # the holder's locks went with it
+    assert claim_domain(110, 113, str(tmp_path)) in held
+    with pytest.raises(runtime.ConfigError, match="0..232"):
+        claim_domain(200, 300)
+
+
 def test_stamp_round_trip() -> None:
     ns = 1_234_567_890_123
     assert runtime.stamp_to_ns(runtime.ns_to_stamp(ns)) == ns

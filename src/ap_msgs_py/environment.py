@@ -8,12 +8,21 @@
 from __future__ import annotations
 
 import argparse
+import fcntl
 import os
+import random
 import sys
+import tempfile
 from collections.abc import Sequence
 from importlib import resources
 
-__all__ = ["ConfigError", "configure_environment", "fastdds_profile_path", "main"]
+__all__ = [
+    "ConfigError",
+    "claim_domain",
+    "configure_environment",
+    "fastdds_profile_path",
+    "main",
+]
 
 _PROFILE = "fastdds_shm.xml"
 
@@ -25,6 +34,42 @@ class ConfigError(ValueError):
 def fastdds_profile_path() -> str:
     """Path of the shipped Fast DDS profile with a 16 MB shared-memory segment."""
     return str(resources.files("ap_msgs_py") / "profiles" / _PROFILE)
+
+
+_CLAIMS: dict[int, int] = {}
+"""Domain id -> the open lock file that claims it (held for the life of the process)."""
+
+
+def claim_domain(low: int = 101, high: int = 232, lock_dir: str | None = None) -> int:
+    """A ``ROS_DOMAIN_ID`` in [low, high] that no other run on this machine holds.
+
+    Each id is claimed by an exclusive ``flock`` on ``ap_ros_domain_<id>.lock`` in the
+    temporary directory, held until this process exits (the kernel drops it then, even on
+    a crash). Runs started at the same time (a benchmark's two explorations, say) used to
+    draw their ids at random and could draw the same one; their nodes then talked to each
+    other's.
+
+    Raises:
+        ConfigError: every id in the range is held, or the range is not within 0..232.
+    """
+    if not 0 <= low <= high <= 232:
+        raise ConfigError(f"domain range must lie within 0..232, got {low}..{high}")
+    folder = lock_dir or tempfile.gettempdir()
+    ids = list(range(low, high + 1))
+    random.SystemRandom().shuffle(ids)
+    for domain in ids:
+        if domain in _CLAIMS:
+            continue
+        fd = os.open(os.path.join(folder, f"ap_ros_domain_{domain}.lock"),
+                     os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            continue
+        _CLAIMS[domain] = fd
+        return domain
+    raise ConfigError(f"every ROS_DOMAIN_ID in {low}..{high} is held by another run here")
 
 
 def configure_environment(
