@@ -460,6 +460,27 @@ def test_planning_obstacles_free_well_seen_space_and_keep_hit_surfaces():
     assert np.logical_or.reduce(only_members).tolist() == [True, True, True, False]
 
 
+def test_unconfirmed_solid_voxels_are_published_as_unknown():
+    import numpy as np
+
+    from ap_mapper.freespace import UNKNOWN, classify_voxels, unconfirmed_solid
+
+    # solid & crossed twice, no hit: the members' extrapolation; solid & one hit: a surface;
+    # solid & crossed 10 times: free by the pass rule; solid & never reached: unobserved
+    solid = [np.array([True, True, True, True, False]), np.zeros(5, bool)]
+    passes = np.array([2, 2, 10, 0, 2])
+    hits = np.array([0, 1, 0, 0, 0])
+    ghost = unconfirmed_solid(solid, hits, passes, free_passes=6)
+    assert ghost.tolist() == [True, False, False, False, False]
+    observed = np.array([True, True, True, False, True])
+    vox = classify_voxels([s.reshape(5, 1, 1) for s in solid],
+                          (observed & ~ghost).reshape(5, 1, 1), [0, 0, 0], 0.2)
+    assert vox.state.reshape(-1).tolist() == [UNKNOWN, 100, 100, UNKNOWN, 0]
+    # without the pass rule every hit-free crossed solid voxel is unconfirmed
+    assert unconfirmed_solid(solid, hits, passes, free_passes=0).tolist() == [
+        True, False, True, False, False]
+
+
 # ------------------------------------------------------------------ precision
 def test_precision_setting_resolves_and_is_validated():
     assert resolve_precision("fp32", "cpu") is False

@@ -188,6 +188,11 @@ class MapperConfig:
     hit_occupied: int = 2
     """Voxels where at least this many observed depth rays ended are obstacles as well,
     whatever the members say (0 = members only)."""
+    unconfirmed_unknown: bool = True
+    """Planning map: a voxel that only a member calls solid (rays crossed it, fewer than
+    free_passes, and none ended in it) is published as unknown, not occupied: an
+    undertrained member puts such density along the edges of what it saw through a doorway,
+    and as obstacles those voxels wall the rest of the room off (False: occupied)."""
     observed_stride: int = 2
     """Pixel stride of the depth rays that mark voxels as observed."""
     max_depth: float = 8.0

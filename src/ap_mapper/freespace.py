@@ -66,6 +66,40 @@ def planning_obstacles(
     return out
 
 
+def unconfirmed_solid(
+    solid: Sequence[torch.Tensor | np.ndarray],
+    hits: torch.Tensor | np.ndarray,
+    passes: torch.Tensor | np.ndarray,
+    free_passes: int,
+) -> np.ndarray:
+    """Voxels only a member's extrapolation calls solid: no observed ray ended in them.
+
+    Rays crossed them, fewer than ``free_passes`` (else they are free), and none ended there,
+    yet some member puts density in them. An undertrained member does this along the edges
+    of what it has seen through a doorway; as obstacles those voxels fence the seen part of
+    a room off from the rest of it. :func:`classify_voxels` is given them as unobserved, so
+    they stay impassable but count as unknown, the boundary of known space, again.
+
+    Args:
+        solid: per member (X, Y, Z) bool, opacity above the planning threshold.
+        hits: (X, Y, Z) int, observed rays that ended in each voxel.
+        passes: (X, Y, Z) int, observed rays that crossed each voxel and ended beyond it.
+        free_passes: the free-space rule's count (0: no such rule).
+
+    Returns:
+        (X, Y, Z) bool.
+    """
+    hits = np.asarray(hits)
+    passes = np.asarray(passes)
+    any_solid = np.zeros(hits.shape, bool)
+    for g in solid:
+        any_solid |= np.asarray(g, dtype=bool)
+    out = any_solid & (hits == 0) & (passes > 0)
+    if free_passes > 0:
+        out &= passes < free_passes
+    return out
+
+
 def classify_voxels(
     occupied: Sequence[torch.Tensor | np.ndarray],
     observed: torch.Tensor | np.ndarray,
@@ -157,4 +191,5 @@ __all__ = [
     "occupied_centers",
     "occupied_voxels",
     "planning_obstacles",
+    "unconfirmed_solid",
 ]
