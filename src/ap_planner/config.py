@@ -361,10 +361,12 @@ class SamplingConfig:
     """Share of the goals drawn near unknown space (``mixed``)."""
     boundary_distance: float = 0.6
     """A reachable cell this close to an unknown cell is near unknown space, m (``mixed``)."""
-    boundary_spread: bool = True
+    boundary_spread: bool = False
     """Spread the goals near unknown space apart (farthest-point order) instead of drawing
     them at random, so each separate stretch of the boundary (a doorway, a corridor's end)
-    gets a candidate before a long stretch gets several (``mixed``)."""
+    gets a candidate before a long stretch gets several (``mixed``). Off by default: over
+    the benchmark's six runs it found more objects in the end but not sooner
+    (docs/benchmarks.md, session 10)."""
     revisit_radius: float = 1.0
     """Goals this close to an earlier chosen goal are drawn only when no other is left, m
     (``mixed``)."""
