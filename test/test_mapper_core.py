@@ -463,7 +463,12 @@ def test_planning_obstacles_free_well_seen_space_and_keep_hit_surfaces():
 def test_unconfirmed_solid_voxels_are_published_as_unknown():
     import numpy as np
 
-    from ap_mapper.freespace import UNKNOWN, classify_voxels, unconfirmed_solid
+    from ap_mapper.freespace import (
+        UNKNOWN,
+        classify_voxels,
+        planning_voxels,
+        unconfirmed_solid,
+    )
 
     # solid & crossed twice, no hit: the members' extrapolation; solid & one hit: a surface;
     # solid & crossed 10 times: free by the pass rule; solid & never reached: unobserved
@@ -479,6 +484,15 @@ def test_unconfirmed_solid_voxels_are_published_as_unknown():
     # without the pass rule every hit-free crossed solid voxel is unconfirmed
     assert unconfirmed_solid(solid, hits, passes, free_passes=0).tolist() == [
         True, False, True, False, False]
+    # the node's path: with the flag the ghost is unknown, without it an obstacle; the
+    # well-crossed voxel is free by the pass rule, the hit one an obstacle either way
+    for flag, first in ((True, UNKNOWN), (False, 100)):
+        vox = planning_voxels(
+            [s.reshape(5, 1, 1) for s in solid], hits.reshape(5, 1, 1),
+            passes.reshape(5, 1, 1), observed.reshape(5, 1, 1), [0, 0, 0], 0.2,
+            hit_occupied=2, free_passes=6, unconfirmed_unknown=flag,
+        )
+        assert vox.state.reshape(-1).tolist() == [first, 100, 0, UNKNOWN, 0]
 
 
 # ------------------------------------------------------------------ precision

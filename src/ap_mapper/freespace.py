@@ -132,6 +132,30 @@ def classify_voxels(
     return VoxelState(state, np.asarray(origin, np.float64), float(voxel_size))
 
 
+def planning_voxels(
+    solid: Sequence[torch.Tensor | np.ndarray],
+    hits: torch.Tensor | np.ndarray,
+    passes: torch.Tensor | np.ndarray,
+    observed: torch.Tensor | np.ndarray,
+    origin: Sequence[float],
+    voxel_size: float,
+    *,
+    hit_occupied: int,
+    free_passes: int,
+    unconfirmed_unknown: bool,
+) -> VoxelState:
+    """The planning map from the members' solid grids and the observation evidence.
+
+    :func:`unconfirmed_solid` voxels become unobserved (with ``unconfirmed_unknown``), then
+    :func:`planning_obstacles` and :func:`classify_voxels`; the arguments are theirs.
+    """
+    obs = np.asarray(observed, dtype=bool)
+    if unconfirmed_unknown:
+        obs = obs & ~unconfirmed_solid(solid, hits, passes, free_passes)
+    occupied = planning_obstacles(solid, hits, passes, hit_occupied, free_passes)
+    return classify_voxels(occupied, obs, origin, voxel_size)
+
+
 def height_slice(vox: VoxelState, height: float):  # -> ap_msgs_py.occupancy.GridMap
     """2-D grid at `height`: the voxel layers overlapping [height - v/2, height + v/2].
 
@@ -191,5 +215,6 @@ __all__ = [
     "occupied_centers",
     "occupied_voxels",
     "planning_obstacles",
+    "planning_voxels",
     "unconfirmed_solid",
 ]

@@ -33,12 +33,10 @@ from ap_mapper.config import MapperConfig
 from ap_mapper.errors import MapperError
 from ap_mapper.freespace import (
     VOXEL_DTYPE,
-    classify_voxels,
     height_slice,
     occupied_centers,
     occupied_voxels,
-    planning_obstacles,
-    unconfirmed_solid,
+    planning_voxels,
 )
 from ap_mapper.information import information_floors, pixel_entropies, render_information
 from ap_mapper.keyframes import Frame
@@ -620,12 +618,11 @@ class MapperNode(Node):
             occupied = [g.solid(cfg.free_alpha).cpu().clone() for g in tr.ensemble.grids]
             hits = tr.observed.hits.reshape(tr.observed.shape).cpu().clone()
             passes = tr.observed.passes.reshape(tr.observed.shape).cpu().clone()
-        observed = tr.observed_mask()
-        if cfg.unconfirmed_unknown:
-            ghost = unconfirmed_solid(occupied, hits, passes, cfg.free_passes)
-            observed = observed & ~torch.from_numpy(ghost)
-        occupied = planning_obstacles(occupied, hits, passes, cfg.hit_occupied, cfg.free_passes)
-        vox = classify_voxels(occupied, observed, tr.observed.bounds_min.tolist(), cfg.voxel_size)
+        vox = planning_voxels(
+            occupied, hits, passes, tr.observed_mask(), tr.observed.bounds_min.tolist(),
+            cfg.voxel_size, hit_occupied=cfg.hit_occupied, free_passes=cfg.free_passes,
+            unconfirmed_unknown=cfg.unconfirmed_unknown,
+        )
         stamp = self.get_clock().now().to_msg()
         try:
             grid = height_slice(vox, cfg.flight_height)

@@ -36,8 +36,8 @@ def fastdds_profile_path() -> str:
     return str(resources.files("ap_msgs_py") / "profiles" / _PROFILE)
 
 
-_CLAIMS: dict[int, int] = {}
-"""Domain id -> the open lock file that claims it (held for the life of the process)."""
+_CLAIMS: dict[str, int] = {}
+"""Lock file path -> its open descriptor, the claim (held for the life of the process)."""
 
 
 def claim_domain(low: int = 101, high: int = 232, lock_dir: str | None = None) -> int:
@@ -58,16 +58,16 @@ def claim_domain(low: int = 101, high: int = 232, lock_dir: str | None = None) -
     ids = list(range(low, high + 1))
     random.SystemRandom().shuffle(ids)
     for domain in ids:
-        if domain in _CLAIMS:
+        path = os.path.join(folder, f"ap_ros_domain_{domain}.lock")
+        if path in _CLAIMS:
             continue
-        fd = os.open(os.path.join(folder, f"ap_ros_domain_{domain}.lock"),
-                     os.O_RDWR | os.O_CREAT, 0o666)
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             os.close(fd)
             continue
-        _CLAIMS[domain] = fd
+        _CLAIMS[path] = fd
         return domain
     raise ConfigError(f"every ROS_DOMAIN_ID in {low}..{high} is held by another run here")
 
