@@ -232,7 +232,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--single-process", action="store_true", help="all nodes in one executor")
     p.add_argument("--distance-budget", type=float, default=None, help="metres; overrides run")
     p.add_argument("--max-wall", type=float, default=None, help="seconds; overrides run")
-    p.add_argument("--max-iterations", type=int, default=None, help="overrides run")
+    p.add_argument("--max-iterations", type=int, default=None,
+                   help="iteration limit; overrides the profile's run and planner limits")
     p.add_argument("--snapshot-at", type=float, nargs="+", default=None, metavar="M",
                    help="also save and evaluate the map when the flown distance reaches "
                    "each of these metres (metrics.json at_distance; overrides run)")
@@ -275,7 +276,14 @@ def _check_port_free(host: str, port: int) -> None:
 
 
 def _run_settings(profile: dict[str, dict[str, Any]], args: argparse.Namespace) -> RunSettings:
+    """The run section with the command line's overrides.
+
+    ``--max-iterations`` also sets the planner's own limit in ``profile`` (the planner
+    stops itself there), so the flag holds either way.
+    """
     run = dict(profile["run"])
+    if args.max_iterations is not None:
+        profile["planner"]["max_iterations"] = args.max_iterations
     if args.distance_budget is not None:
         run["distance_budget_m"] = args.distance_budget
     if args.max_wall is not None:

@@ -52,6 +52,19 @@ def test_snapshot_distances_are_validated_and_sorted() -> None:
         explore.RunSettings(snapshot_distances_m=["far"])
 
 
+def test_max_iterations_flag_sets_the_run_and_the_planner_limit(tmp_path) -> None:
+    # The planner stops itself at its own limit (tiny: 2), so the flag must reach it too.
+    profile = explore.load_profile("tiny")
+    args = explore._parser().parse_args(["--max-iterations", "7"])
+    assert explore._run_settings(profile, args).max_iterations == 7
+    params = explore.node_parameters(profile, scene_spec="0", bounds=((0, 0, 0), (1, 1, 1)),
+                                     n_classes=3, planner="pi", seed=0, run_dir=tmp_path)
+    assert params["ap_planner"]["max_iterations"] == 7
+    untouched = explore.load_profile("tiny")
+    explore._run_settings(untouched, explore._parser().parse_args([]))
+    assert untouched["planner"]["max_iterations"] == 2
+
+
 def test_node_parameters_fix_scene_bounds_seed_and_planner(tmp_path) -> None:
     profile = explore.load_profile("tiny")
     params = explore.node_parameters(

@@ -139,20 +139,27 @@ def bridged_run(tmp_path_factory, ros_env):
     port = _free_port()
     log = out.parent / "explore.log"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    # The run must outlast the client (the tiny profile's two iterations take ~15 s, about
+    # what the client needs): it gets many iterations and the test stops it with Ctrl-C
+    # once the client is done, as a user would.
     with open(log, "wb") as fh:
         proc = subprocess.Popen(
             [sys.executable, "-m", "launch_scripts.explore", "--profile", "tiny", "--scene",
-             "0", "--out", str(out), "--no-eval", "--foxglove", str(port)],
+             "0", "--out", str(out), "--no-eval", "--foxglove", str(port),
+             "--max-iterations", "1000", "--max-wall", "400"],
             cwd=REPO, env=env, stdout=fh, stderr=subprocess.STDOUT,
         )
         try:
             result = asyncio.run(_client_session(port, time.monotonic() + 150))
-            rc = proc.wait(timeout=240)
+            running = proc.poll() is None
+            proc.send_signal(signal.SIGINT)
+            rc = proc.wait(timeout=120)
         finally:
             if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
+                proc.kill()
                 proc.wait(timeout=60)
-    return {"rc": rc, "out": out, "port": port, "log": log.read_text(), **result}
+    return {"rc": rc, "running": running, "out": out, "port": port, "log": log.read_text(),
+            **result}
 
 
 def test_live_view_serves_channels_and_decodable_images(bridged_run) -> None:
@@ -177,8 +184,9 @@ def test_live_view_serves_channels_and_decodable_images(bridged_run) -> None:
 
 def test_a_misbehaving_client_changes_nothing_and_the_bridge_stops_cleanly(bridged_run) -> None:
     r = bridged_run
-    assert r["rc"] == 0, r["log"][-3000:]
-    assert "stop reason: max_iterations" in r["log"]
+    assert r["running"], "the run ended before the client was done: " + r["log"][-3000:]
+    assert r["rc"] == 130, r["log"][-3000:]  # Ctrl-C: the launcher's status for it
+    assert "stop reason: interrupted" in r["log"]
     assert "'foxglove_bridge': 0" in r["log"]  # SIGINT from the launcher, exit status 0
     assert "warning: the Foxglove bridge stopped" not in r["log"]
     metrics = r["out"] / "bag_stats.txt"
