@@ -60,7 +60,7 @@ import yaml
 
 from ap_mapper.config import FORMAT_1_SETTINGS, MapperConfig
 from ap_mapper.evaluation import evaluate
-from ap_mapper.freespace import FREE, classify_voxels, height_slice, planning_obstacles
+from ap_mapper.freespace import FREE, height_slice, planning_voxels
 from ap_mapper.information import MODALITIES, information_floors, render_information
 from ap_mapper.keyframes import Frame
 from ap_mapper.occupancy import VoxelIndexer
@@ -555,10 +555,12 @@ def false_free(tr: Trainer, scene, margin: float = 0.1) -> dict:
     occupied = [g.solid(cfg.free_alpha).cpu() for g in tr.ensemble.grids]
     hits = tr.observed.hits.reshape(tr.observed.shape).cpu()
     passes = tr.observed.passes.reshape(tr.observed.shape).cpu()
-    occupied = planning_obstacles(occupied, hits, passes, cfg.hit_occupied, cfg.free_passes)
-    vox = classify_voxels(occupied, tr.observed_mask(), tr.observed.bounds_min.tolist(),
-                          cfg.voxel_size)
-    grid = height_slice(vox, cfg.flight_height)
+    vox = planning_voxels(
+        occupied, hits, passes, tr.observed_mask(), tr.observed.bounds_min.tolist(),
+        cfg.voxel_size, hit_occupied=cfg.hit_occupied, free_passes=cfg.free_passes,
+        unconfirmed_unknown=cfg.unconfirmed_unknown,
+    )
+    grid = height_slice(vox, cfg.flight_height, cfg.slice_half_height)
     rows, cols = np.nonzero(grid.data == FREE)
     pts = np.stack([grid.origin[0] + (cols + 0.5) * grid.resolution,
                     grid.origin[1] + (rows + 0.5) * grid.resolution,

@@ -195,6 +195,10 @@ def node_parameters(
         "checkpoint_path": str(run_dir / "checkpoint.pt"),
         "seed": int(seed),
     }
+    radius = profile["sim"].get("collision_radius")
+    if radius is not None and "slice_half_height" not in mapper:
+        # The planning slice spans the body's height: what the body would hit is in it.
+        mapper["slice_half_height"] = float(radius)
     timeout = (profile.get("planner") or {}).get("render_timeout_s")
     if timeout is not None and "render_max_age_s" not in mapper:
         # A request older than the planner's timeout has been given up on (and re-sent).

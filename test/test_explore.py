@@ -85,6 +85,8 @@ def test_node_parameters_fix_scene_bounds_seed_and_planner(tmp_path) -> None:
     assert params["ap_planner"]["sampling.n_candidates"] == 3
     # The mapper drops requests older than the planner waits for one (tiny: 20 s).
     assert params["ap_mapper"]["render_max_age_s"] == params["ap_planner"]["render_timeout_s"]
+    # The planning slice spans the simulated body's height.
+    assert params["ap_mapper"]["slice_half_height"] == profile["sim"]["collision_radius"]
     assert not any(isinstance(v, dict) for v in params["ap_planner"].values())
     assert {params[n]["flight_height"] for n in explore.NODES} == {1.5}
     path = explore.write_params_file(tmp_path / "p.yaml", params)

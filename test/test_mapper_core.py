@@ -13,7 +13,14 @@ from ap_mapper.config import MapperConfig, cpu_has_amx_bf16, resolve_precision
 from ap_mapper.ensemble import Ensemble
 from ap_mapper.errors import MapperError
 from ap_mapper.field import SemanticField
-from ap_mapper.freespace import FREE, OCCUPIED, UNKNOWN, classify_voxels, height_slice
+from ap_mapper.freespace import (
+    FREE,
+    OCCUPIED,
+    UNKNOWN,
+    VoxelState,
+    classify_voxels,
+    height_slice,
+)
 from ap_mapper.hashgrid import HashGrid
 from ap_mapper.information import view_information
 from ap_mapper.keyframes import Frame, KeyframeStore, downsample_frame
@@ -403,6 +410,26 @@ def test_free_space_unknown_free_occupied():
     assert gm.data.shape == (5, 10)  # rows = y, columns = x
     assert gm.data[2, 7] == OCCUPIED and gm.data[2, 3] == FREE and gm.data[0, 0] == UNKNOWN
     assert gm.origin[2] == 1.5
+
+
+def test_height_slice_spans_the_body_not_just_one_layer():
+    # Layers of 0.2 m from z = 0; flight at 1.5 m is the middle of layer 7 (1.4-1.6 m). A
+    # shelf board at 1.37-1.40 m lies in layer 6: a body of radius 0.12 m reaches it.
+    state = np.full((4, 3, 12), FREE, dtype=np.int8)
+    state[1, 1, 6] = OCCUPIED  # board below the flight layer
+    state[2, 1, 8] = OCCUPIED  # lamp above it (1.6-1.8 m)
+    state[3, 2, 9] = OCCUPIED  # 1.8-2.0 m: above the body
+    state[0, 0, 5] = UNKNOWN  # 1.0-1.2 m: below the body
+    vox = VoxelState(state, np.zeros(3), 0.2)
+    thin = height_slice(vox, 1.5)  # one layer: neither is an obstacle
+    assert (thin.data == FREE).all()
+    body = height_slice(vox, 1.5, 0.12)  # layers 6-8
+    assert body.data[1, 1] == OCCUPIED and body.data[1, 2] == OCCUPIED
+    assert body.data[2, 3] == FREE and body.data[0, 0] == FREE
+    assert (body.data == OCCUPIED).sum() == 2
+    # A band edge exactly on a layer boundary does not take the layer beyond it.
+    assert (height_slice(vox, 1.5, 0.1).data == FREE).all()
+    assert height_slice(vox, 1.5, 0.31).data[0, 0] == UNKNOWN  # reaches 1.19 m
 
 
 def test_config_validation():

@@ -77,6 +77,11 @@ class MapperConfig:
     """Fraction of the rays of a batch drawn from the recent window (rest: all keyframes)."""
     flight_height: float = 1.5
     """Height of the 2-D occupancy slice for the planner, metres."""
+    slice_half_height: float = 0.2
+    """The slice covers the voxel layers overlapping flight_height +- max(this, voxel_size
+    / 2), metres: the body's vertical extent (the launcher sets the simulator's
+    collision_radius; 0.2 is its default), so a shelf board just below or above the flight
+    height is an obstacle the body would hit."""
     voxel_size: float = 0.2
     """Edge of the occupancy / observed voxels, metres."""
     hash_levels: int = 1
@@ -287,7 +292,7 @@ class MapperConfig:
             value = float(getattr(self, name))
             if not (math.isfinite(value) and value > 0):
                 raise MapperError(f"{name} must be a positive number, got {value}")
-        for name in ("render_max_age_s", "malloc_trim_period_s"):
+        for name in ("render_max_age_s", "malloc_trim_period_s", "slice_half_height"):
             value = float(getattr(self, name))
             if not (math.isfinite(value) and value >= 0):
                 raise MapperError(f"{name} must be a number >= 0, got {value}")

@@ -156,10 +156,14 @@ def planning_voxels(
     return classify_voxels(occupied, obs, origin, voxel_size)
 
 
-def height_slice(vox: VoxelState, height: float):  # -> ap_msgs_py.occupancy.GridMap
-    """2-D grid at `height`: the voxel layers overlapping [height - v/2, height + v/2].
+def height_slice(
+    vox: VoxelState, height: float, half_height: float = 0.0
+):  # -> ap_msgs_py.occupancy.GridMap
+    """2-D grid at `height`: the voxel layers overlapping [height - h, height + h].
 
-    A cell is occupied if any layer is, else unknown if any layer is, else free.
+    h = max(half_height, v / 2): a body of that vertical half-extent flying at `height`
+    touches only these layers. A cell is occupied if any layer is, else unknown if any
+    layer is, else free.
 
     Returns:
         ap_msgs_py.occupancy.GridMap (rows = y, columns = x) with origin z = height.
@@ -168,8 +172,10 @@ def height_slice(vox: VoxelState, height: float):  # -> ap_msgs_py.occupancy.Gri
 
     v, z0 = vox.voxel_size, vox.origin[2]
     nz = vox.state.shape[2]
-    k0 = int(np.floor((height - 0.5 * v - z0) / v + 1e-9))
-    k1 = int(np.ceil((height + 0.5 * v - z0) / v - 1e-9))
+    h = max(float(half_height), 0.5 * v)
+    # Layers that only touch the band at its edge (to rounding) are left out.
+    k0 = int(np.floor((height - h - z0) / v + 1e-6))
+    k1 = int(np.ceil((height + h - z0) / v - 1e-6))
     k0, k1 = max(k0, 0), min(k1, nz)
     if k1 <= k0:
         raise MapperError(

@@ -625,7 +625,7 @@ class MapperNode(Node):
         )
         stamp = self.get_clock().now().to_msg()
         try:
-            grid = height_slice(vox, cfg.flight_height)
+            grid = height_slice(vox, cfg.flight_height, cfg.slice_half_height)
         except MapperError as err:
             self.get_logger().error(f"no occupancy slice: {err}")
             return
