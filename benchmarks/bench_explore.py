@@ -77,6 +77,16 @@ def found_at_budget(run: RunResult, budget_m: float) -> dict[str, int]:
     return {f"{int(f * 100)}%": run.found_at(f * budget_m) for f in FRACTIONS}
 
 
+RULE_GOAL = 0.95
+"""Share of the objects the termination rule should have found when it fires (issue 11)."""
+
+
+def found_at_end(run: RunResult) -> float:
+    """Share of the scene's objects found when the run ended (0 for no iterations)."""
+    end = run.iterations[-1].objects_found if run.iterations else 0
+    return end / max(1, run.objects_total)
+
+
 def auc_first_half(run: RunResult, budget_m: float) -> float:
     """Mean fraction of the scene's objects found over distances [0, budget / 2]."""
     if run.objects_total == 0:
@@ -177,9 +187,9 @@ def run_table(runs: Sequence[RunResult], budgets: dict[str, float],
     """Per run: objects found at the budget fractions, 80 %-distance vs the oracle, ending."""
     lines = [
         "| scene | planner | seed | budget (m) | @25% | @50% | @100% | objects | AUC½ | "
-        "80 % at (m) | × oracle | distance (m) | iterations | stop reason | collisions | "
-        "wall (s) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "80 % at (m) | × oracle | distance (m) | found at the end | iterations | stop reason "
+        "| collisions | wall (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in _order(runs):
         b = budgets[r.scene]
@@ -191,8 +201,8 @@ def run_table(runs: Sequence[RunResult], budgets: dict[str, float],
             + " | ".join(str(v) for v in at.values())
             + f" | {r.objects_total} | {auc_first_half(r, b):.3f} | {d80:.1f} | "
             f"{d80 / o80 if o80 > 0 else math.nan:.2f} | {r.distance_m:.1f} | "
-            f"{len(r.iterations)} | {r.stop_reason or '-'} | {r.collisions} | "
-            f"{r.wall_time_s:.0f} |"
+            f"{100 * found_at_end(r):.0f} % | {len(r.iterations)} | {r.stop_reason or '-'} | "
+            f"{r.collisions} | {r.wall_time_s:.0f} |"
         )
     return "\n".join(lines)
 
@@ -212,7 +222,7 @@ def planner_summary(
     lines = [
         "| planner | runs | AUC½ | found @25% | found @50% | found @100% | final PSNR (dB) "
         "| final depth MSE (m²) | PSNR @½ budget (dB) | depth MSE @½ (m²) "
-        "| distance flown (m) | ended by rule | stuck | collisions |",
+        "| distance flown (m) | ended by rule (≥ 95 % found) | stuck | collisions |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     summary: dict[str, dict[str, Any]] = {}
@@ -227,13 +237,14 @@ def planner_summary(
         m_psnr = [m["psnr_db"] for m in matched]
         m_dmse = [m["depth_mse_m2"] for m in matched]
         rule = sum(r.stop_reason == "rule" for r in mine)
+        rule95 = sum(r.stop_reason == "rule" and found_at_end(r) >= RULE_GOAL for r in mine)
         stuck = sum(r.stop_reason == "stuck" for r in mine)
         coll = sum(r.collisions for r in mine)
         lines.append(
             f"| {p} | {len(mine)} | {_ms(auc, 3)} | " + " | ".join(_ms(frac[f]) for f in FRACTIONS)
             + f" | {_ms(psnr)} | {_ms(dmse, 4)} | {_ms(m_psnr)} | {_ms(m_dmse, 4)} | "
             f"{_ms([r.distance_m for r in mine], 1)} | "
-            f"{rule}/{len(mine)} | {stuck} | {coll} |"
+            f"{rule}/{len(mine)} ({rule95}) | {stuck} | {coll} |"
         )
         summary[p] = {
             "runs": len(mine), "auc_half": float(np.nanmean(auc)) if mine else math.nan,
@@ -241,7 +252,8 @@ def planner_summary(
             "psnr_db": float(np.nanmean(psnr)) if mine else math.nan,
             "depth_mse_m2": float(np.nanmean(dmse)) if mine else math.nan,
             "psnr_half_db": _nanmean(m_psnr), "depth_mse_half_m2": _nanmean(m_dmse),
-            "ended_by_rule": rule, "stuck": stuck, "collisions": coll,
+            "ended_by_rule": rule, "ended_by_rule_after_95": rule95, "stuck": stuck,
+            "collisions": coll,
         }
     if oracle:
         cells = sorted({(r.scene, r.seed) for r in runs})
@@ -478,6 +490,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, help="default runs/bench_explore-<time>")
     p.add_argument("--single-process", action="store_true")
     p.add_argument("--max-wall", type=float, default=None, help="seconds per run")
+    p.add_argument("--overrun", type=float, default=1.0, metavar="F",
+                   help="let each run fly up to F x its scene budget so the termination "
+                   "rule can fire; every figure at the budget is read off the curves as "
+                   "before (default 1: the run stops at the budget)")
     p.add_argument("--no-run", action="store_true", help="only report the runs in --out")
     p.add_argument("--no-oracle", action="store_true",
                    help="skip the oracle tours (needs --distance-budget)")
@@ -502,6 +518,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     height = float(profile["common"].get("flight_height", planner_cfg.flight_height))
     clearance = float(sim_params.get("collision_radius", 0.12)) + float(
         planner_cfg.grid.dilation_radius)
+    if not (math.isfinite(args.overrun) and args.overrun >= 1.0):
+        print("bench_explore: --overrun must be >= 1", file=sys.stderr)
+        return 2
     if args.no_oracle and args.distance_budget is None:
         print("bench_explore: --no-oracle needs --distance-budget", file=sys.stderr)
         return 2
@@ -527,7 +546,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             for scene in args.scenes:
                 statuses = run_grid(
                     [s for s in specs if s.scene == scene], out, profile=args.profile,
-                    distance_budget=budgets[scene], single_process=args.single_process,
+                    distance_budget=round(args.overrun * budgets[scene], 1),
+                    single_process=args.single_process,
                     interrupted=interrupted,
                     extra=[*(["--max-wall", str(args.max_wall)] if args.max_wall else []),
                            "--snapshot-at", str(round(SNAPSHOT_FRACTION * budgets[scene], 1))],
@@ -570,7 +590,8 @@ def main(argv: Sequence[str] | None = None) -> int:
           f"{time_scale:g})\n\n" + timing_table(runs, time_scale) + "\n")
     print("Planner comparison (launch_scripts.compare)\n\n" + format_table(comparison) + "\n")
     (out / "bench.json").write_text(json.dumps({
-        "profile": args.profile, "budgets_m": budgets, "oracle": oracle, "planners": summary,
+        "profile": args.profile, "budgets_m": budgets, "overrun": args.overrun,
+        "oracle": oracle, "planners": summary,
         "runs": [
             {"scene": r.scene, "planner": r.planner, "seed": r.seed,
              "found_at_budget": found_at_budget(r, budgets[r.scene]),
@@ -579,7 +600,8 @@ def main(argv: Sequence[str] | None = None) -> int:
              "distance_80_m": distance_to_fraction(r, 0.8),
              "objects_total": r.objects_total, "distance_m": r.distance_m,
              "iterations": len(r.iterations), "wall_time_s": r.wall_time_s,
-             "stop_reason": r.stop_reason, "collisions": r.collisions,
+             "stop_reason": r.stop_reason, "found_at_end": found_at_end(r),
+             "collisions": r.collisions,
              "information": information_trend(r),
              "time_per_iteration_s": {k: (v if math.isfinite(v) else None)
                                       for k, v in time_split(r).items()}}

@@ -234,6 +234,8 @@ def test_bench_explore_reports_budget_fractions_and_time_split(grid, capsys):
     assert bench.auc_first_half(run, 24.0) == pytest.approx((50 * 1 + 3) / 101 / 8)
     assert bench.distance_to_fraction(run, 0.5) == 18.0  # 4 of 8: first reached at 18 m
     assert bench.distance_to_fraction(run, 0.8) == math.inf  # 7 of 8: never
+    assert bench.found_at_end(run) == pytest.approx(5 / 8)  # the last iteration: 5 of 8
+    assert bench.main(["--out", str(grid), "--no-run", "--overrun", "0.5"]) == 2
     code = bench.main(["--scenes", "0", "1", "--seeds", "0", "--distance-budget", "24",
                        "--out", str(grid), "--no-run", "--no-oracle"])
     out = capsys.readouterr().out
