@@ -30,6 +30,9 @@ Run::
     .venv/bin/python benchmarks/bench_explore.py --profile tiny --scenes 0 --seeds 0 \
         --distance-budget 4
     .venv/bin/python benchmarks/bench_explore.py   # default: 3 scenes of 2+ families x 2 seeds
+    # PI may fly on to twice each budget, so its termination rule can fire (the figures
+    # at the budget are the same; the summary counts the rule endings after >= 95 %):
+    .venv/bin/python benchmarks/bench_explore.py --planners pi --overrun 2
 
 Results (run directories, oracle.json, comparison.*, bench.json, bench_explore.png) go to
 ``--out`` (default ``runs/bench_explore-<time>``); an existing ``--out`` reuses its finished
