@@ -421,7 +421,7 @@ def test_height_slice_spans_the_body_not_just_one_layer():
     state[3, 2, 9] = OCCUPIED  # 1.8-2.0 m: above the body
     state[0, 0, 5] = UNKNOWN  # 1.0-1.2 m: below the body
     vox = VoxelState(state, np.zeros(3), 0.2)
-    thin = height_slice(vox, 1.5)  # one layer: neither is an obstacle
+    thin = height_slice(vox, 1.5)  # one layer (1.4-1.6 m): none of them is an obstacle
     assert (thin.data == FREE).all()
     body = height_slice(vox, 1.5, 0.12)  # layers 6-8
     assert body.data[1, 1] == OCCUPIED and body.data[1, 2] == OCCUPIED
