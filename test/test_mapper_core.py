@@ -439,6 +439,8 @@ def test_config_validation():
         MapperConfig(member_widths=())
     with pytest.raises(MapperError, match="resume"):
         MapperConfig(resume=True)
+    with pytest.raises(MapperError, match="slice_half_height"):
+        MapperConfig(slice_half_height=-0.1)
 
 
 def test_solid_uses_opacity_across_a_voxel_not_the_skipping_threshold():
