@@ -60,7 +60,7 @@ import yaml
 
 from ap_mapper.config import FORMAT_1_SETTINGS, MapperConfig
 from ap_mapper.evaluation import evaluate
-from ap_mapper.freespace import FREE, height_slice, planning_voxels
+from ap_mapper.freespace import FREE, height_slice
 from ap_mapper.information import MODALITIES, information_floors, render_information
 from ap_mapper.keyframes import Frame
 from ap_mapper.occupancy import VoxelIndexer
@@ -552,14 +552,7 @@ def visited_rooms(scene, poses: list[np.ndarray]) -> set[str]:
 def false_free(tr: Trainer, scene, margin: float = 0.1) -> dict:
     """Cells of the planner's slice that are free in the map but within margin of a surface."""
     cfg = tr.cfg
-    occupied = [g.solid(cfg.free_alpha).cpu() for g in tr.ensemble.grids]
-    hits = tr.observed.hits.reshape(tr.observed.shape).cpu()
-    passes = tr.observed.passes.reshape(tr.observed.shape).cpu()
-    vox = planning_voxels(
-        occupied, hits, passes, tr.observed_mask(), tr.observed.bounds_min.tolist(),
-        cfg.voxel_size, hit_occupied=cfg.hit_occupied, free_passes=cfg.free_passes,
-        unconfirmed_unknown=cfg.unconfirmed_unknown,
-    )
+    vox = tr.planning_voxels()
     grid = height_slice(vox, cfg.flight_height, cfg.slice_half_height)
     rows, cols = np.nonzero(grid.data == FREE)
     pts = np.stack([grid.origin[0] + (cols + 0.5) * grid.resolution,

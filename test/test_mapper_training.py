@@ -79,6 +79,13 @@ def test_grids_prune_and_free_space_follows_observations(trained):
     centre = np.floor((np.array([0.0, 0.0, 1.2]) - np.array(trainer.cfg.bounds_min)) / 0.2)
     assert vox.state[tuple(centre.astype(int))] == 0  # the camera's own voxel is free
     assert (vox.state == OCCUPIED).sum() > 0
+    # The planner's map (what the node publishes): never free where nothing was observed,
+    # the camera's voxel free, the walls the rays ended in obstacles.
+    plan = trainer.planning_voxels()
+    assert plan.state.shape == vox.state.shape and (plan.state[~obs] == -1).all()
+    assert plan.state[tuple(centre.astype(int))] == 0
+    hits = trainer.observed.hits.reshape(trainer.observed.shape).numpy()
+    assert (plan.state[hits >= trainer.cfg.hit_occupied] == OCCUPIED).all()
 
 
 @pytest.mark.slow

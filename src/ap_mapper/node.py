@@ -36,7 +36,6 @@ from ap_mapper.freespace import (
     height_slice,
     occupied_centers,
     occupied_voxels,
-    planning_voxels,
 )
 from ap_mapper.information import information_floors, pixel_entropies, render_information
 from ap_mapper.keyframes import Frame
@@ -614,15 +613,7 @@ class MapperNode(Node):
 
     def _publish_maps(self) -> None:
         tr, cfg = self.trainer, self.cfg
-        with tr.lock:
-            occupied = [g.solid(cfg.free_alpha).cpu().clone() for g in tr.ensemble.grids]
-            hits = tr.observed.hits.reshape(tr.observed.shape).cpu().clone()
-            passes = tr.observed.passes.reshape(tr.observed.shape).cpu().clone()
-        vox = planning_voxels(
-            occupied, hits, passes, tr.observed_mask(), tr.observed.bounds_min.tolist(),
-            cfg.voxel_size, hit_occupied=cfg.hit_occupied, free_passes=cfg.free_passes,
-            unconfirmed_unknown=cfg.unconfirmed_unknown,
-        )
+        vox = tr.planning_voxels()
         stamp = self.get_clock().now().to_msg()
         try:
             grid = height_slice(vox, cfg.flight_height, cfg.slice_half_height)

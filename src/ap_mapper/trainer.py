@@ -12,6 +12,7 @@ import torch.nn.functional as F
 from ap_mapper.config import MapperConfig
 from ap_mapper.ensemble import Ensemble
 from ap_mapper.errors import MapperError
+from ap_mapper.freespace import VoxelState, planning_voxels
 from ap_mapper.keyframes import Frame, KeyframeStore, RayBatch, downsample_frame
 from ap_mapper.occupancy import ObservedGrid
 from ap_mapper.optim import LazyTableAdam
@@ -153,6 +154,23 @@ class Trainer:
         """(X, Y, Z) bool copy of the observed-voxel mask."""
         with self._obs_lock:
             return self.observed.grid().clone()
+
+    def planning_voxels(self) -> VoxelState:
+        """The planner's 3-D map now: :func:`ap_mapper.freespace.planning_voxels`.
+
+        With this trainer's grids, observation evidence and config; the grids are copied under
+        the lock, the map is composed outside it.
+        """
+        cfg = self.cfg
+        with self.lock:
+            solid = [g.solid(cfg.free_alpha).cpu().clone() for g in self.ensemble.grids]
+            hits = self.observed.hits.reshape(self.observed.shape).cpu().clone()
+            passes = self.observed.passes.reshape(self.observed.shape).cpu().clone()
+        return planning_voxels(
+            solid, hits, passes, self.observed_mask(), self.observed.bounds_min.tolist(),
+            cfg.voxel_size, hit_occupied=cfg.hit_occupied, free_passes=cfg.free_passes,
+            unconfirmed_unknown=cfg.unconfirmed_unknown,
+        )
 
     # ------------------------------------------------------------------ training
     def _member_loss(
