@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from ap_mapper import field as field_mod
-from ap_mapper.config import MapperConfig, cpu_has_amx_bf16, resolve_precision
+from ap_mapper.config import MapperConfig, cpu_has_bf16_kernels, resolve_precision
 from ap_mapper.ensemble import Ensemble
 from ap_mapper.errors import MapperError
 from ap_mapper.field import SemanticField
@@ -528,9 +528,22 @@ def test_unconfirmed_solid_voxels_are_published_as_unknown():
 def test_precision_setting_resolves_and_is_validated():
     assert resolve_precision("fp32", "cpu") is False
     assert resolve_precision("bf16", "cpu") is True
-    assert resolve_precision("auto", "cpu") is cpu_has_amx_bf16()
+    assert resolve_precision("auto", "cpu") is cpu_has_bf16_kernels()
     with pytest.raises(MapperError, match="precision"):
         MapperConfig(precision="fp16")
+
+
+@pytest.mark.parametrize("flags, expected", [
+    ("fpu sse avx2 avx512f avx512_vnni", False),       # Ice Lake: VNNI is int8 only
+    ("fpu avx2 avx512f avx512_bf16 avx512_vnni", True),  # Zen 4, Cooper Lake
+    ("fpu avx512f amx_bf16 amx_tile", True),            # Sapphire Rapids
+    ("fpu avx512f avx512_bf16x", False),                # a whole flag, not a prefix
+])
+def test_cpu_bf16_detection_reads_the_flags_line(tmp_path, flags, expected):
+    info = tmp_path / "cpuinfo"
+    info.write_text(f"processor\t: 0\nmodel name\t: x\nflags\t\t: {flags}\n")
+    assert cpu_has_bf16_kernels(str(info)) is expected
+    assert cpu_has_bf16_kernels(str(tmp_path / "missing")) is False
 
 
 def test_bf16_field_matches_fp32_and_padding_changes_nothing():

@@ -226,8 +226,8 @@ class MapperConfig:
     """Load checkpoint_path at start when it exists."""
     precision: str = "auto"
     """Arithmetic of the MLPs: 'fp32', 'bf16' (autocast; hash tables, rendering and the
-    optimiser stay fp32) or 'auto' (bf16 on CUDA GPUs that support it and on CPUs with AMX
-    bf16 matrix units, where it is ~2x faster; fp32 elsewhere, where bf16 is slower)."""
+    optimiser stay fp32) or 'auto' (bf16 on CUDA GPUs that support it and on CPUs with bf16
+    matrix instructions, AMX or AVX-512 BF16, where it is 1.5-4x faster; fp32 elsewhere)."""
     grid_optimizer: str = "dense"
     """Adam step of the hash tables: 'dense' (torch's Adam over the whole table every step)
     or 'lazy' (row-sparse: only the rows a step's rays touched are updated, their moments
@@ -358,13 +358,18 @@ class MapperConfig:
             raise MapperError("frame_id must not be empty")
 
 
-def cpu_has_amx_bf16() -> bool:
-    """Whether this CPU has AMX bf16 tiles (Linux /proc/cpuinfo; False when unknown)."""
+BF16_CPU_FLAGS = ("amx_bf16", "avx512_bf16")
+"""CPU flags (Linux /proc/cpuinfo) of bf16 matrix instructions that oneDNN uses: AMX tiles
+(Sapphire Rapids and later) and AVX-512 BF16 (Cooper Lake, AMD Zen 4 and later)."""
+
+
+def cpu_has_bf16_kernels(cpuinfo: str = "/proc/cpuinfo") -> bool:
+    """Whether this CPU has bf16 matrix instructions (BF16_CPU_FLAGS; False when unknown)."""
     try:
-        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as f:
+        with open(cpuinfo, encoding="ascii", errors="replace") as f:
             for line in f:
                 if line.startswith("flags"):
-                    return "amx_bf16" in line.split()
+                    return any(flag in line.split() for flag in BF16_CPU_FLAGS)
     except OSError:
         pass
     return False
@@ -378,7 +383,7 @@ def resolve_precision(precision: str, device: str) -> bool:
         return precision == "bf16"
     if device.startswith("cuda"):
         return bool(torch.cuda.is_bf16_supported())
-    return cpu_has_amx_bf16()
+    return cpu_has_bf16_kernels()
 
 
 def resolve_device(name: str) -> str:
@@ -408,7 +413,8 @@ the old behaviour (the benchmark's and tests' 'old' variant)."""
 __all__ = [
     "FORMAT_1_SETTINGS",
     "MapperConfig",
-    "cpu_has_amx_bf16",
+    "BF16_CPU_FLAGS",
+    "cpu_has_bf16_kernels",
     "resolve_device",
     "resolve_precision",
 ]
