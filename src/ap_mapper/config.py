@@ -227,7 +227,8 @@ class MapperConfig:
     precision: str = "auto"
     """Arithmetic of the MLPs: 'fp32', 'bf16' (autocast; hash tables, rendering and the
     optimiser stay fp32) or 'auto' (bf16 on CUDA GPUs that support it and on CPUs with bf16
-    matrix instructions, AMX or AVX-512 BF16, where it is 1.5-4x faster; fp32 elsewhere)."""
+    matrix instructions, AMX or AVX-512 BF16, where it is faster: 1.5x for training and
+    planning renders on a 2-core AVX-512 BF16 EPYC; fp32 elsewhere, where bf16 is emulated)."""
     grid_optimizer: str = "dense"
     """Adam step of the hash tables: 'dense' (torch's Adam over the whole table every step)
     or 'lazy' (row-sparse: only the rows a step's rays touched are updated, their moments
