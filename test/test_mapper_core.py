@@ -568,6 +568,18 @@ def test_bf16_field_matches_fp32_and_padding_changes_nothing():
     assert not torch.equal(ref.density, low.density)  # bf16 really ran
 
 
+@pytest.mark.parametrize("n", [1, 2047, 2048, 3000])
+def test_padded_bf16_input_equals_concatenate_pad_and_cast(n):
+    # The inference layers' input built in one pass is what the fp32 cat, pad and cast give.
+    torch.manual_seed(n)
+    a, b = torch.randn(n, 5) * 3, torch.randn(n, 9).t().contiguous().t()  # a strided block
+    ref = field_mod._pad_rows(torch.cat([a, b], dim=1), True).to(torch.bfloat16)
+    out = field_mod._padded_bf16((a, b))
+    assert out.dtype == torch.bfloat16 and out.shape == ref.shape
+    assert out.shape[0] % field_mod._ROW_BUCKET == 0
+    assert torch.equal(out, ref)
+
+
 @pytest.mark.skipif(not field_mod._FUSED_CPU_LINEAR, reason="torch built without oneDNN")
 def test_fused_bf16_layers_equal_autocast_forward_and_gradients():
     # The fused oneDNN linear+ReLU path (inference and training) does autocast's arithmetic.

@@ -84,6 +84,25 @@ def _pad_rows(x: Tensor, enabled: bool) -> Tensor:
     return torch.cat([x, x.new_zeros(pad, *x.shape[1:])]) if pad else x
 
 
+def _padded_bf16(blocks: tuple[Tensor, ...]) -> Tensor:
+    """Column blocks (N, F_i) side by side in one bf16 (N + pad, sum F_i) buffer, zero pad rows.
+
+    The same values as ``_pad_rows(torch.cat(blocks, 1), True).to(torch.bfloat16)`` (each
+    element is rounded to bf16 once either way) without the fp32 concatenation and padding
+    copies: the inference layers' input in one pass.
+    """
+    n = blocks[0].shape[0]
+    pad = -n % _ROW_BUCKET
+    out = torch.empty(n + pad, sum(b.shape[1] for b in blocks), dtype=torch.bfloat16,
+                      device=blocks[0].device)
+    c = 0
+    for b in blocks:
+        out[:n, c:c + b.shape[1]] = b
+        c += b.shape[1]
+    out[n:].zero_()
+    return out
+
+
 def _fused_cpu_linear() -> bool:
     try:
         return bool(torch.backends.mkldnn.is_available()) and hasattr(
@@ -249,26 +268,31 @@ class SemanticField(nn.Module):
             rgb (N, 3) in [0, 1] and logits (N, C).
         """
         n = geo.shape[0]
-        c = self._mlp(self.color_head, torch.cat([geo, sh_encode(d)], dim=-1))
+        c = self._mlp(self.color_head, geo, sh_encode(d))
         logits = self._mlp(self.class_head, geo)
         return torch.sigmoid(c[:n].float()), logits[:n].float()
 
-    def _mlp(self, mlp: nn.Sequential, x: Tensor) -> Tensor:
-        """Evaluate Linear/ReLU layers (bf16 output when self.mixed, rows padded).
+    def _mlp(self, mlp: nn.Sequential, *blocks: Tensor) -> Tensor:
+        """Evaluate Linear/ReLU layers on the column blocks side by side (bf16 output when
+        self.mixed, rows padded).
 
         In bf16 on the CPU through the fused oneDNN layers (inference or training), else
         under autocast. A failing fused call (an unsupported CPU) falls back for good with
         one warning.
         """
         global _FUSED_CPU_LINEAR
-        if self.mixed and _FUSED_CPU_LINEAR and x.device.type == "cpu":
-            fn = _mlp_train if torch.is_grad_enabled() else _mlp_inference
+        x = blocks[0] if len(blocks) == 1 else None
+        if self.mixed and _FUSED_CPU_LINEAR and blocks[0].device.type == "cpu":
             try:
-                return fn(mlp, _pad_rows(x, True))
+                if torch.is_grad_enabled():
+                    x = x if x is not None else torch.cat(blocks, dim=-1)
+                    return _mlp_train(mlp, _pad_rows(x, True))
+                return _mlp_inference(mlp, _padded_bf16(blocks))
             except RuntimeError as err:
                 _FUSED_CPU_LINEAR = False
                 warnings.warn(f"ap_mapper: oneDNN's fused bf16 layers failed ({err}); "
                               f"using bf16 autocast", stacklevel=2)
+        x = x if x is not None else torch.cat(blocks, dim=-1)
         with torch.autocast(x.device.type, dtype=torch.bfloat16, enabled=self.mixed):
             return mlp(_pad_rows(x, self.mixed))
 

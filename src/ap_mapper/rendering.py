@@ -511,17 +511,15 @@ def _weighted_heads(
         ray index (K,), weight (K,), colour (K, 3) and class probabilities (K, C) of the
         evaluated samples with a positive weight; None when there are none.
     """
-    if not evaluated:
+    kept = []
+    for ri, si, geo in evaluated:  # the weighted samples of each group, in their order
+        wk = w[ri, si]
+        keep = torch.nonzero(wk > 0, as_tuple=True)[0]
+        kept.append((ri[keep], wk[keep], geo[keep]))
+    if not kept or sum(k[0].numel() for k in kept) == 0:
         return None
-    ri = torch.cat([e[0] for e in evaluated])
-    si = torch.cat([e[1] for e in evaluated])
-    geo = torch.cat([e[2] for e in evaluated])
-    wk = w[ri, si]
-    keep = wk > 0
-    ri, wk = ri[keep], wk[keep]
-    if ri.numel() == 0:
-        return None
-    rgb_k, logits_k = field.heads(geo[keep], rays.directions[ri])
+    ri, wk, geo = (torch.cat([k[i] for k in kept]) for i in range(3))
+    rgb_k, logits_k = field.heads(geo, rays.directions[ri])
     return ri, wk, rgb_k, torch.softmax(logits_k, dim=-1)
 
 
