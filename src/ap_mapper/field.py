@@ -273,12 +273,11 @@ class SemanticField(nn.Module):
         return torch.sigmoid(c[:n].float()), logits[:n].float()
 
     def _mlp(self, mlp: nn.Sequential, *blocks: Tensor) -> Tensor:
-        """Evaluate Linear/ReLU layers on the column blocks side by side (bf16 output when
-        self.mixed, rows padded).
+        """Evaluate Linear/ReLU layers on column blocks side by side (bf16 when self.mixed).
 
-        In bf16 on the CPU through the fused oneDNN layers (inference or training), else
-        under autocast. A failing fused call (an unsupported CPU) falls back for good with
-        one warning.
+        Rows are padded to a bucket when self.mixed. In bf16 on the CPU through the fused
+        oneDNN layers (inference or training), else under autocast. A failing fused call
+        (an unsupported CPU) falls back for good with one warning.
         """
         global _FUSED_CPU_LINEAR
         x = blocks[0] if len(blocks) == 1 else None
