@@ -103,6 +103,11 @@ def _padded_bf16(blocks: tuple[Tensor, ...]) -> Tensor:
     return out
 
 
+def _joined(blocks: tuple[Tensor, ...]) -> Tensor:
+    """The column blocks side by side (the one block itself when there is one)."""
+    return blocks[0] if len(blocks) == 1 else torch.cat(blocks, dim=-1)
+
+
 def _fused_cpu_linear() -> bool:
     try:
         return bool(torch.backends.mkldnn.is_available()) and hasattr(
@@ -280,18 +285,16 @@ class SemanticField(nn.Module):
         (an unsupported CPU) falls back for good with one warning.
         """
         global _FUSED_CPU_LINEAR
-        x = blocks[0] if len(blocks) == 1 else None
         if self.mixed and _FUSED_CPU_LINEAR and blocks[0].device.type == "cpu":
             try:
                 if torch.is_grad_enabled():
-                    x = x if x is not None else torch.cat(blocks, dim=-1)
-                    return _mlp_train(mlp, _pad_rows(x, True))
+                    return _mlp_train(mlp, _pad_rows(_joined(blocks), True))
                 return _mlp_inference(mlp, _padded_bf16(blocks))
             except RuntimeError as err:
                 _FUSED_CPU_LINEAR = False
                 warnings.warn(f"ap_mapper: oneDNN's fused bf16 layers failed ({err}); "
                               f"using bf16 autocast", stacklevel=2)
-        x = x if x is not None else torch.cat(blocks, dim=-1)
+        x = _joined(blocks)
         with torch.autocast(x.device.type, dtype=torch.bfloat16, enabled=self.mixed):
             return mlp(_pad_rows(x, self.mixed))
 
