@@ -3,6 +3,7 @@ import math
 import re
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -415,3 +416,58 @@ def test_short_paths_are_stretched_so_the_turn_fits_instead_of_slowing_everythin
     assert short.duration < 40.0
     st = short.sample(np.linspace(0.0, short.duration, 2000))
     assert np.abs(st.yaw_rate).max() <= 1.0 + 1e-4
+
+
+def test_a_long_straight_path_is_split_so_its_yaw_does_not_swing():
+    from ap_planner.planner import split_long_segments
+
+    timing = TimingConfig(yaw_rate=1.5, yaw_acceleration=2.0)
+    wp = np.array([[0.0, 0.0, 1.5], [10.0, 0.0, 1.5]])
+    # The trapezoid alone takes 20.5 s at 0.5 m/s; one segment's yaw polynomial peaked at
+    # 7 rad/s and the limits stretched the path to over ten minutes.
+    one = TrajectoryBuilder(replace(timing, max_segment_length=0.0)).build(wp, 0.0)
+    split = TrajectoryBuilder(timing).build(wp, 0.0)
+    assert one.path_duration > 200.0
+    assert 20.5 <= split.path_duration <= 2 * 20.5
+    assert check_feasibility(split, timing).feasible
+    pieces = split_long_segments(wp, 1.0)
+    assert len(pieces) == 11
+    np.testing.assert_allclose(np.diff(pieces[:, 0]), 1.0)
+    np.testing.assert_array_equal(pieces[[0, -1]], wp)
+    # Waypoints are kept and short segments are left alone.
+    bent = np.array([[0.0, 0.0, 1.5], [0.5, 0.0, 1.5], [0.5, 2.5, 1.5]])
+    out = split_long_segments(bent, 1.0)
+    assert len(out) == 5 and any(np.allclose(p, bent[1]) for p in out)
+    assert split_long_segments(bent, 0.0) is bent
+    with pytest.raises(PlannerError, match="max_segment_length"):
+        TimingConfig(max_segment_length=-1.0)
+
+
+@pytest.mark.parametrize("length", [0.0, 1.0, 4.0, 10.0])
+def test_spin_views_see_all_around_the_goal(length):
+    from ap_planner.config import SamplingConfig
+    from ap_planner.planner import sample_views
+
+    builder = TrajectoryBuilder(TimingConfig(yaw_rate=1.5, yaw_acceleration=2.0))
+    wp = np.array([[0.0, 0.0, 1.5], [length, 0.0, 1.5]])[: 1 if length == 0 else 2]
+    traj = builder.build(wp, 0.3)
+    t, views = sample_views(traj, 8, 4)
+    assert np.all(np.diff(t) > 0) and t[-1] == pytest.approx(traj.duration)
+    heading = np.unwrap(traj.sample(t).yaw)
+    goal = np.abs(views[:, 0, 3] - length) < 1e-6
+    if length == 0:
+        # A spin in place: all 8 views in it, 45 degrees apart.
+        np.testing.assert_allclose(np.diff(heading), np.pi / 4, atol=0.02)
+    else:
+        # 4 views along the path, at the midpoints of 4 equal steps of its time, then 4 at
+        # the goal, a quarter turn apart: with a 90 degree camera they see all around.
+        assert goal.sum() == 4 and goal[-4:].all()
+        assert np.all(t[:4] < traj.path_duration)
+        np.testing.assert_allclose(t[:4], traj.path_duration * (np.arange(4) + 0.5) / 4)
+        np.testing.assert_allclose(np.diff(heading[-4:]), np.pi / 2, atol=0.02)
+        assert heading[-1] - heading[3] > 2 * np.pi - 0.02
+    # 0 keeps the paper's equal time steps over the whole trajectory.
+    t0, _ = sample_views(traj, 8, 0)
+    np.testing.assert_allclose(t0, np.arange(1, 9) / 8 * traj.duration)
+    with pytest.raises(PlannerError, match="spin_views"):
+        SamplingConfig(n_views=8, spin_views=9)

@@ -33,6 +33,9 @@ planner:
   sampling:
     n_candidates: 10
     n_views: 8
+    # 4 of the 8 views at the goal spin, a quarter turn apart (all around the goal), 4 along
+    # the path; the paper's equal time steps gave a long path's spin 1-2 views.
+    spin_views: 4
     min_goal_distance: 1.0
     # Half the goals near unknown space, all away from earlier goals; the choice is by
     # information minus 0.02 nats per metre of path (docs/design-notes.md).

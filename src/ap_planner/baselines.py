@@ -334,6 +334,7 @@ class BaselinePlanner:
                     cell,
                     self.config.flight_height,
                     n_views,
+                    self.sampling.spin_views,
                 )
             except PlannerError as err:
                 errors.append(str(err))
@@ -355,7 +356,9 @@ class BaselinePlanner:
 
     def _spin(self, start, yaw0: float, why: str, may_stick: bool = True) -> IterationRecord:
         """A spin in place; when stalled (every goal tried) the exploration is stuck instead."""
-        cand = spin_candidate(self.builder, start, yaw0, self.sampling.n_views)
+        cand = spin_candidate(
+            self.builder, start, yaw0, self.sampling.n_views, self.sampling.spin_views
+        )
         stuck = may_stick and self.guard.stalled and not self.terminated
         if stuck:
             warning = f"stuck: no progress for {self.guard.idle} iterations and {why}"

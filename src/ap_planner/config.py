@@ -96,6 +96,12 @@ class TimingConfig:
     """Yaw acceleration limit, rad/s^2 (the spin profile's ramp)."""
     min_segment_time: float = 0.05
     """Shortest allowed segment duration, s (very short segments ruin the conditioning)."""
+    max_segment_length: float = 1.0
+    """Path segments longer than this are split into equal pieces before the min-snap solve,
+    m (0: never). The yaw turns along the path with the same segment times, and one long
+    segment between the start and a far goal in line of sight made its polynomial swing:
+    a straight 10 m path peaked at 7 rad/s of yaw rate, so the limits stretched it to over
+    ten minutes; split, it takes 31 s."""
     respect_limits: bool = True
     """Stretch the min-snap solution uniformly in time until its peak speed, acceleration,
     yaw rate and yaw acceleration are within the limits above (uniform time scaling keeps it
@@ -111,6 +117,7 @@ class TimingConfig:
             yaw_acceleration=self.yaw_acceleration,
             min_segment_time=self.min_segment_time,
         )
+        _non_negative("TimingConfig", max_segment_length=self.max_segment_length)
 
 
 @dataclass(frozen=True)
@@ -350,6 +357,12 @@ class SamplingConfig:
     """Number of candidate goals (and trajectories) per iteration."""
     n_views: int = 20
     """Views sampled along each trajectory, the goal spin included."""
+    spin_views: int = 0
+    """Of the ``n_views``, this many at the goal spin at equal yaw steps (4 with a 90 degree
+    camera see all around the goal), the rest at equal time steps along the path
+    (``ap_planner.planner.sample_views``). 0: all at equal time steps over the whole
+    trajectory, as the paper samples them; then a long path's spin gets one or two views at
+    whatever yaw they fall on, and what it would see at its goal is scored in part only."""
     min_goal_distance: float = 0.0
     """Goals closer than this to the start (straight line, m) are not sampled."""
     goal_sampling: str = "mixed"
@@ -390,6 +403,14 @@ class SamplingConfig:
             value = getattr(self, name)
             if int(value) != value or value < 1:
                 raise PlannerError(f"SamplingConfig.{name} must be an int >= 1, got {value!r}")
+        if (
+            int(self.spin_views) != self.spin_views
+            or not 0 <= self.spin_views <= self.n_views
+        ):
+            raise PlannerError(
+                f"SamplingConfig.spin_views must be an int in [0, n_views={self.n_views}], got "
+                f"{self.spin_views!r}"
+            )
         _non_negative("SamplingConfig", min_goal_distance=self.min_goal_distance)
 
 

@@ -395,7 +395,9 @@ class PlannerNode(Node):
         start = np.asarray(self.body.position, dtype=np.float64)
         yaw0 = float(quaternion_to_yaw(self.body.quaternion))
         try:
-            cand = spin_candidate(self._spin_builder, start, yaw0, cfg.sampling.n_views)
+            cand = spin_candidate(
+                self._spin_builder, start, yaw0, cfg.sampling.n_views, cfg.sampling.spin_views
+            )
         except PlannerError as err:
             self._error(f"could not build a spin in place: {err}")
             return False

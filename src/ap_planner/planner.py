@@ -91,14 +91,36 @@ def path_poses(waypoints: npt.ArrayLike) -> npt.NDArray[np.float64]:
 
 
 def sample_views(
-    trajectory: Trajectory, n_views: int
+    trajectory: Trajectory, n_views: int, spin_views: int = 0
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """M camera poses at equal time steps along the trajectory, the last at its end.
+    """M camera poses along the trajectory, sorted by time.
+
+    ``spin_views`` 0: at equal time steps ``(k + 1) / M * duration`` over the whole
+    trajectory, the last at its end (the paper). ``spin_views`` S > 0: S of the M views at
+    the goal spin, where the yaw has turned ``j / S`` of it (j = 1..S: with S = 4 and a 90
+    degree camera they see all around the goal), and the other M - S at the midpoints of M - S
+    equal steps of the path's time. A trajectory without a spin has all M along its path;
+    a spin in place has all M in its spin.
 
     Returns:
-        (M,) times (s) ``(k + 1) / M * duration`` and (M, 4, 4) T_world_cam.
+        (M,) times, s, and (M, 4, 4) T_world_cam.
     """
-    t = (np.arange(1, n_views + 1) / n_views) * trajectory.duration
+    total, path_t = trajectory.duration, trajectory.path_duration
+    spin_t = total - path_t
+    s = min(int(spin_views), n_views) if spin_t > 1e-9 else 0
+    if s and path_t <= 1e-9:
+        s = n_views
+    if s == 0:
+        t = (np.arange(1, n_views + 1) / n_views) * total
+    else:
+        p = n_views - s
+        t_path = path_t * (np.arange(p) + 0.5) / max(p, 1)
+        tt = np.linspace(path_t, total, 257)
+        yaw = np.unwrap(trajectory.sample(tt).yaw)
+        turned = np.maximum.accumulate(np.abs(yaw - yaw[0]))
+        t_spin = np.interp(turned[-1] * np.arange(1, s + 1) / s, turned, tt)
+        t_spin[-1] = total
+        t = np.concatenate([t_path[:p], t_spin])
     st = trajectory.sample(t)
     return t, camera_poses(st.position, st.yaw)
 
@@ -123,6 +145,27 @@ def stretch_for_yaw(
     if total <= 0 or total >= need:
         return times
     return times * (need / total)
+
+
+def split_long_segments(
+    waypoints: npt.NDArray[np.float64], max_length: float
+) -> npt.NDArray[np.float64]:
+    """(L', 3) waypoints with every segment longer than ``max_length`` split into equal pieces.
+
+    The waypoints themselves are kept, so the path is the same polyline; ``max_length`` 0
+    returns them unchanged.
+    """
+    if max_length <= 0 or len(waypoints) < 2:
+        return waypoints
+    seg = np.linalg.norm(np.diff(waypoints, axis=0), axis=1)
+    pieces = np.maximum(1, np.ceil(seg / max_length - 1e-9).astype(np.int64))
+    if np.all(pieces == 1):
+        return waypoints
+    out = [waypoints[:1]]
+    for a, b, k in zip(waypoints[:-1], waypoints[1:], pieces, strict=True):
+        f = np.arange(1, k + 1, dtype=np.float64)[:, None] / k
+        out.append(a + f * (b - a))
+    return np.concatenate(out, axis=0)
 
 
 @dataclass(frozen=True)
@@ -152,6 +195,7 @@ class TrajectoryBuilder:
                 raise PlannerError("a spin in place needs turns_at_goal > 0")
             traj = solve_min_snap(wp, None, plan.waypoints, plan.times, self.solver)
         else:
+            wp = split_long_segments(wp, self.timing.max_segment_length)
             times = stretch_for_yaw(segment_times(wp, self.timing), self.yaw, self.timing)
             plan = ballerina_yaw(times, yaw0, self.yaw, self.timing)
             traj = solve_min_snap(wp, times, plan.waypoints, plan.times, self.solver)
@@ -350,8 +394,9 @@ def candidate_to_goal(
     goal_cell: tuple[int, int],
     flight_height: float,
     n_views: int,
+    spin_views: int = 0,
 ) -> Candidate:
-    """Path, trajectory and views to one goal cell.
+    """Path, trajectory and views (:func:`sample_views`) to one goal cell.
 
     Raises:
         PlannerError: unreachable goal or failed min-snap solve.
@@ -371,7 +416,7 @@ def candidate_to_goal(
         traj = builder.build(wp, yaw0)
         bad_t = untraversable_times(traj, grid, start[:2], START_CLEARANCE_M)
         if len(bad_t) == 0:
-            t, views = sample_views(traj, n_views)
+            t, views = sample_views(traj, n_views, spin_views)
             return Candidate(wp[-1].copy(), wp, traj, t, views)
         breaks = traj.position.breaks
         seg = np.unique(np.clip(np.searchsorted(breaks, bad_t, side="right") - 1, 0,
@@ -441,12 +486,16 @@ def first_untraversable(
 
 
 def spin_candidate(
-    builder: TrajectoryBuilder, start: npt.NDArray[np.float64], yaw0: float, n_views: int
+    builder: TrajectoryBuilder,
+    start: npt.NDArray[np.float64],
+    yaw0: float,
+    n_views: int,
+    spin_views: int = 0,
 ) -> Candidate:
-    """A spin in place at the start."""
+    """A spin in place at the start (views: :func:`sample_views`)."""
     wp = np.asarray(start, dtype=np.float64).reshape(1, 3)
     traj = builder.build(wp, yaw0)
-    t, views = sample_views(traj, n_views)
+    t, views = sample_views(traj, n_views, spin_views)
     return Candidate(wp[0].copy(), wp, traj, t, views)
 
 
@@ -557,7 +606,7 @@ class PIPlanner:
                 candidates.append(
                     candidate_to_goal(
                         self.builder, grid, paths, start, yaw0, cell,
-                        self.config.flight_height, m,
+                        self.config.flight_height, m, self.sampling.spin_views,
                     )
                 )
             except PlannerError as err:
@@ -766,7 +815,9 @@ class PIPlanner:
 
     def _spin_set(self, start, yaw0: float, warning: str) -> CandidateSet:
         """A spin in place; when stalled (every goal tried) the exploration is stuck instead."""
-        cand = spin_candidate(self.builder, start, yaw0, self.sampling.n_views)
+        cand = spin_candidate(
+            self.builder, start, yaw0, self.sampling.n_views, self.sampling.spin_views
+        )
         if self.guard.stalled:
             why = f"stuck: no progress for {self.guard.idle} iterations and {warning}"
             return CandidateSet((cand,), start, float(yaw0), True, why, stuck=True)
