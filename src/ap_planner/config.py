@@ -101,7 +101,7 @@ class TimingConfig:
     m (0: never). The yaw turns along the path with the same segment times, and one long
     segment between the start and a far goal in line of sight made its polynomial swing:
     a straight 10 m path peaked at 7 rad/s of yaw rate, so the limits stretched it to over
-    ten minutes; split, it takes 31 s."""
+    ten minutes; split, it takes 36 s."""
     respect_limits: bool = True
     """Stretch the min-snap solution uniformly in time until its peak speed, acceleration,
     yaw rate and yaw acceleration are within the limits above (uniform time scaling keeps it
