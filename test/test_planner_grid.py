@@ -153,6 +153,11 @@ def test_candidate_trajectories_stay_in_traversable_cells_through_a_doorway():
     cand = candidate_to_goal(builder, grid, paths, start, 0.0, goal, 1.5, 6)
     assert first_untraversable(cand.trajectory, grid, start[:2], 0.0) is None
     xy = cand.trajectory.sample(np.linspace(0, cand.trajectory.path_duration, 400)).position
+    # The waypoints are split to at most max_segment_length (1 m) before the solve, and the
+    # trajectory's segments are the candidate's waypoints, so a refinement splits the
+    # segment that left the free cells and not another.
+    assert np.linalg.norm(np.diff(cand.waypoints, axis=0), axis=1).max() <= 1.0 + 1e-9
+    assert len(cand.trajectory.position.breaks) == len(cand.waypoints)
     rc = grid.world_to_cell(xy[:, :2])
     assert grid.traversable[rc[:, 0], rc[:, 1]].all()
     # The check itself does find a violation: a straight shot through the wall.

@@ -406,6 +406,9 @@ def candidate_to_goal(
     wp[:, :2] = path.waypoints
     wp[:, 2] = flight_height
     wp[0, 2] = start[2]
+    # Split here rather than only in the builder, so the trajectory's segments are these
+    # waypoints' and the refinement below splits the segments that left the free cells.
+    wp = split_long_segments(wp, builder.timing.max_segment_length)
     # The min-snap curve bulges away from the waypoint polyline (most at doorway corners). A
     # trajectory that leaves the traversable cells gets the midpoint of each segment where it
     # does as an extra waypoint (midpoints lie on line-of-sight segments, so they are
