@@ -120,7 +120,7 @@ def sample_views(
         turned = np.maximum.accumulate(np.abs(yaw - yaw[0]))
         t_spin = np.interp(turned[-1] * np.arange(1, s + 1) / s, turned, tt)
         t_spin[-1] = total
-        t = np.concatenate([t_path[:p], t_spin])
+        t = np.concatenate([t_path, t_spin])
     st = trajectory.sample(t)
     return t, camera_poses(st.position, st.yaw)
 
