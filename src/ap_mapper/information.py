@@ -115,6 +115,15 @@ def _bernoulli_entropy(p: Tensor) -> Tensor:
     return -(p * torch.log(p) + (1 - p) * torch.log(1 - p))
 
 
+def _member_variance(x: Tensor) -> Tensor:
+    """Population variance over the leading (member) axis.
+
+    The same value as ``x.var(0, unbiased=False)`` up to rounding; torch's CPU kernel for a
+    reduction over a short leading axis is some 50x slower than these two passes.
+    """
+    return (x - x.mean(0)).square().mean(0)
+
+
 def pixel_entropies(
     renders: RenderOutput, *, min_rgb_var: float = 1e-4, min_depth_var: float = 1e-4
 ) -> PixelEntropies:
@@ -131,12 +140,12 @@ def pixel_entropies(
     """
     rgb_var = renders.rgb_var.float() + min_rgb_var  # (M, ..., 3)
     rgb_mean = renders.rgb.float()
-    mix_rgb_var = rgb_var.mean(0) + rgb_mean.var(0, unbiased=False)
+    mix_rgb_var = rgb_var.mean(0) + _member_variance(rgb_mean)
     rgb_m = _gaussian_entropy(mix_rgb_var).sum(-1)
     rgb_c = _gaussian_entropy(rgb_var).sum(-1).mean(0)
     d_var = renders.depth_var.float() + min_depth_var
     d_mean = renders.depth.float()
-    mix_d_var = d_var.mean(0) + d_mean.var(0, unbiased=False)
+    mix_d_var = d_var.mean(0) + _member_variance(d_mean)
     depth_m = _gaussian_entropy(mix_d_var)
     depth_c = _gaussian_entropy(d_var).mean(0)
     p = renders.semantic.float()

@@ -458,6 +458,8 @@ def render_rays(
         probs = torch.softmax(logits, dim=-1).reshape(r, s, c)
         return composite(w, rgb.reshape(r, s, 3), probs, depth_samples)
     # Inference: density group by group on the valid samples of rays still transparent.
+    # Samples are addressed by their flat index ray * S + sample (index_select and
+    # index_copy_ on flat views are several times faster than (ray, sample) indexing).
     sigma = torch.zeros(r, s, device=dev)
     evaluated: list[tuple[Tensor, Tensor, Tensor]] = []
     tau_acc = torch.zeros(r, device=dev)
@@ -472,18 +474,22 @@ def render_rays(
         j = torch.searchsorted(prior.seg_lo.contiguous(), samples.t.contiguous(), right=True)
         j = (j - 1).clamp(0, prior.seg_lo.shape[1] - 1)
         p_before = torch.gather(seg_excl, 1, j) + torch.gather(seg_tau, 1, j)
+    pts_flat = pts.reshape(-1, 3)
+    sigma_flat = sigma.view(-1)
     for g0 in range(0, s, group):
-        sl = slice(g0, min(s, g0 + group))
+        gw = min(s, g0 + group) - g0
+        sl = slice(g0, g0 + gw)
         mask = samples.valid[:, sl] & (tau_acc < limit)[:, None]
         if p_before is not None:
             mask = mask & (tau_acc[:, None] + p_before[:, sl] < limit)
-        ri, si = torch.nonzero(mask, as_tuple=True)
-        if ri.numel() == 0:
+        lin = torch.nonzero(mask.reshape(-1)).squeeze(1)  # ray * gw + (sample - g0)
+        if lin.numel() == 0:
             break
-        si = si + g0
-        sig, geo = field.density(pts[ri, si])
-        sigma[ri, si] = sig
-        evaluated.append((ri, si, geo))
+        ri = torch.div(lin, gw, rounding_mode="floor")
+        flat = lin + ri * (s - gw) + g0
+        sig, geo = field.density(pts_flat.index_select(0, flat))
+        sigma_flat.index_copy_(0, flat, sig)
+        evaluated.append((ri, flat, geo))
         tau_acc = tau_acc + (sigma[:, sl] * samples.delta[:, sl]).sum(dim=1)
     w, _ = weights_from_density(sigma, samples.delta, transmittance_eps, p_before)
     w = torch.where(w > 1e-5, w, torch.zeros_like(w))
@@ -497,7 +503,7 @@ def render_rays(
     if heads is not None:
         ri, wk, rgb_k, probs_k = heads
         color.index_add_(0, ri, wk[:, None] * rgb_k)
-        rgb_var.index_add_(0, ri, wk[:, None] * (rgb_k - color[ri]) ** 2)
+        rgb_var.index_add_(0, ri, wk[:, None] * (rgb_k - color.index_select(0, ri)) ** 2)
         acc.index_add_(0, ri, wk[:, None] * probs_k)
     return _finish(w, depth_samples, color, rgb_var, acc)
 
@@ -507,19 +513,28 @@ def _weighted_heads(
 ) -> tuple[Tensor, Tensor, Tensor, Tensor] | None:
     """Heads only where the weight counts (accumulated per ray without (R, S, C) tensors).
 
+    Args:
+        field: the field.
+        rays: the rays.
+        w: (R, S) weights.
+        evaluated: per group of the density pass: the ray index (N,), the flat sample index
+            ray * S + sample (N,) and the geometry features (N, G) of its evaluated samples.
+
     Returns:
         ray index (K,), weight (K,), colour (K, 3) and class probabilities (K, C) of the
         evaluated samples with a positive weight; None when there are none.
     """
     kept = []
-    for ri, si, geo in evaluated:  # the weighted samples of each group, in their order
-        wk = w[ri, si]
-        keep = torch.nonzero(wk > 0, as_tuple=True)[0]
-        kept.append((ri[keep], wk[keep], geo[keep]))
+    w_flat = w.reshape(-1)
+    for ri, flat, geo in evaluated:  # the weighted samples of each group, in their order
+        wk = w_flat.index_select(0, flat)
+        keep = torch.nonzero(wk > 0).squeeze(1)
+        kept.append((ri.index_select(0, keep), wk.index_select(0, keep),
+                     geo.index_select(0, keep)))
     if not kept or sum(k[0].numel() for k in kept) == 0:
         return None
     ri, wk, geo = (torch.cat([k[i] for k in kept]) for i in range(3))
-    rgb_k, logits_k = field.heads(geo, rays.directions[ri])
+    rgb_k, logits_k = field.heads(geo, rays.directions.index_select(0, ri))
     return ri, wk, rgb_k, torch.softmax(logits_k, dim=-1)
 
 
