@@ -5,6 +5,7 @@ from __future__ import annotations
 import shutil
 import warnings
 
+import numpy as np
 import pytest
 import torch
 
@@ -310,3 +311,75 @@ def test_observed_grid_and_march_agree_with_and_without_the_kernel(native_ops) -
     for a, b in zip(*out, strict=True):
         assert torch.equal(a, b)
     assert int(out[0][1].sum()) > 0 and int(out[0][2].sum()) > 0
+
+
+def _heads_inputs(k: int = 3000, n_rays: int = 700, c: int = 11, seed: int = 5):
+    gen = torch.Generator().manual_seed(seed)
+    # groups of samples in ray order, as the compact renderer makes them; some rays repeat
+    # within the inputs, some get none
+    ri = torch.cat([torch.sort(torch.randint(0, n_rays - 50, (k // 3,), generator=gen)).values
+                    for _ in range(3)])
+    w = torch.rand(ri.numel(), generator=gen)
+    rgb = torch.rand(ri.numel(), 3, generator=gen)
+    logits = torch.randn(ri.numel(), c, generator=gen) * 4.0
+    return n_rays, ri, w, rgb, logits
+
+
+@needs_native
+def test_accumulate_heads_kernel_is_bit_identical_to_index_add(native_ops) -> None:
+    """The per-ray sums of the planning render's heads: the kernel equals the three
+    index_add_ passes bit for bit, on any thread count; rays without samples stay 0."""
+    from ap_mapper.rendering import _accumulate_heads
+
+    n, ri, w, rgb, logits = _heads_inputs()
+    got = _accumulate_heads(n, ri, w, rgb, logits)
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        one = _accumulate_heads(n, ri, w, rgb, logits)
+    finally:
+        torch.set_num_threads(threads)
+    _native.disable()
+    try:
+        want = _accumulate_heads(n, ri, w, rgb, logits)
+    finally:
+        _native.reset()
+    for a, b, c in zip(got, want, one, strict=True):
+        assert torch.equal(a, b) and torch.equal(a, c)
+    probs = torch.softmax(logits, -1)
+    assert torch.allclose(got[2][ri[0]], (w[ri == ri[0], None] * probs[ri == ri[0]]).sum(0))
+    assert float(got[0][n - 50:].abs().sum()) == 0.0
+    with pytest.raises(RuntimeError, match="out of range"):
+        native_ops.accumulate_heads(ri + n, w, rgb, probs, n)
+
+
+@needs_native
+def test_planning_render_is_the_same_with_and_without_the_kernels(native_ops) -> None:
+    """A whole information render (three members: transparent, finite and solid priors on
+    never-observed voxels, the background) equals the torch path's."""
+    from ap_mapper.config import MapperConfig
+    from ap_mapper.ensemble import Ensemble
+    from ap_mapper.synthetic import intrinsics, look_pose
+
+    cfg = MapperConfig(bounds_min=LO, bounds_max=HI, num_classes=6, member_widths=(1.0, 0.5, 0.5),
+                       hash_log2_table=12, density_hidden=16, head_hidden=16, device="cpu",
+                       precision="fp32", seed=2)
+    ens = Ensemble(cfg)
+    with torch.no_grad():
+        for grid in ens.grids:
+            grid.binary.fill_(True)
+            grid.density.fill_(2.0)
+    poses = np.stack([look_pose(np.array([1.0 + 0.4 * i, 1.2, 1.0]), 0.7 * i) for i in range(4)])
+    observed = torch.zeros(ens.grids[0].n_cells, dtype=torch.bool)
+    observed[: observed.numel() // 2] = True
+    K = intrinsics(16, 12, 90.0)
+    got = ens.render_views(poses, 16, 12, K, observed=observed, information=True)
+    _native.disable()
+    try:
+        want = ens.render_views(poses, 16, 12, K, observed=observed, information=True)
+    finally:
+        _native.reset()
+    for a, b in zip(got, want, strict=True):
+        assert torch.equal(a, b)
+    # the field's samples count, and the members' priors differ
+    assert float(got.rgb.std()) > 0.0 and not torch.equal(got.depth[0], got.depth[2])

@@ -1,5 +1,6 @@
 // CPU kernels of the mapper's hash grid (ap_mapper.hashgrid), of the row-sparse Adam step
-// of its tables (ap_mapper.optim) and of voxel indices along rays (ap_mapper.occupancy).
+// of its tables (ap_mapper.optim), of voxel indices along rays (ap_mapper.occupancy) and of
+// the per-ray accumulation of the heads in planning renders (ap_mapper.rendering).
 // Built and loaded at run time by ap_mapper._native; every kernel has a plain-torch twin that
 // gives the same results (tests: test/test_hashgrid_native.py).
 //
@@ -12,6 +13,7 @@
 #include <ATen/Parallel.h>
 #include <ATen/core/Tensor.h>
 #include <ATen/ops/empty.h>
+#include <ATen/ops/zeros.h>
 #include <torch/library.h>
 
 #include <cmath>
@@ -361,6 +363,57 @@ std::tuple<at::Tensor, at::Tensor> ray_index(const at::Tensor& o, const at::Tens
   return {idx, inside};
 }
 
+
+// Per-ray sums of the weighted heads of K samples (rendering._accumulate_heads): colour
+// sum w c, its second moment sum (w c) c and class probabilities sum w p, into (R, 3), (R, 3)
+// and (R, C). The torch path takes three products and three index_add_ passes; this is one.
+// Each ray's samples are added in their order in the inputs with the same float32 products
+// (w * c, then * c; w * p), so the sums are bit-identical. Threads own ranges of rays and
+// each scans all K samples, so the order per ray never depends on the thread count.
+std::tuple<at::Tensor, at::Tensor, at::Tensor> accumulate_heads(
+    const at::Tensor& ri, const at::Tensor& w, const at::Tensor& rgb, const at::Tensor& probs,
+    int64_t n_rays) {
+  TORCH_CHECK(ri.device().is_cpu() && ri.dtype() == at::kLong && ri.is_contiguous() &&
+                  ri.dim() == 1, "ray index must be a contiguous int64 (K,) CPU tensor");
+  check_cpu_f32(w, "weights");
+  check_cpu_f32(rgb, "rgb");
+  check_cpu_f32(probs, "probs");
+  const int64_t k = ri.size(0);
+  TORCH_CHECK(w.dim() == 1 && w.size(0) == k, "weights must be (K,)");
+  TORCH_CHECK(rgb.dim() == 2 && rgb.size(0) == k && rgb.size(1) == 3, "rgb must be (K, 3)");
+  TORCH_CHECK(probs.dim() == 2 && probs.size(0) == k && probs.size(1) > 0,
+              "probs must be (K, C)");
+  TORCH_CHECK(n_rays >= 0, "n_rays must be >= 0");
+  const int64_t c = probs.size(1);
+  auto color = at::zeros({n_rays, 3}, rgb.options());
+  auto color2 = at::zeros({n_rays, 3}, rgb.options());
+  auto acc = at::zeros({n_rays, c}, rgb.options());
+  const int64_t* pr = ri.data_ptr<int64_t>();
+  for (int64_t i = 0; i < k; ++i) {
+    TORCH_CHECK(pr[i] >= 0 && pr[i] < n_rays, "ray index out of range");
+  }
+  const float *pw = w.data_ptr<float>(), *pc = rgb.data_ptr<float>();
+  const float* pp = probs.data_ptr<float>();
+  float *oc = color.data_ptr<float>(), *oc2 = color2.data_ptr<float>();
+  float* oa = acc.data_ptr<float>();
+  at::parallel_for(0, n_rays, 512, [&](int64_t begin, int64_t end) {
+    for (int64_t i = 0; i < k; ++i) {
+      const int64_t r = pr[i];
+      if (r < begin || r >= end) continue;
+      const float wi = pw[i];
+      for (int a = 0; a < 3; ++a) {
+        const float wc = wi * pc[3 * i + a];
+        oc[3 * r + a] += wc;
+        oc2[3 * r + a] += wc * pc[3 * i + a];
+      }
+      const float* pi = pp + c * i;
+      float* ar = oa + c * r;
+      for (int64_t j = 0; j < c; ++j) ar[j] += wi * pi[j];
+    }
+  });
+  return {color, color2, acc};
+}
+
 }  // namespace
 
 TORCH_LIBRARY(ap_hashgrid, lib) {
@@ -374,6 +427,8 @@ TORCH_LIBRARY(ap_hashgrid, lib) {
           "float eps, float bias_correction1, float bias_correction2_sqrt) -> int");
   lib.def("ray_index(Tensor o, Tensor d, Tensor t, Tensor lo, float inv, int sx, int sy, "
           "int sz) -> (Tensor, Tensor)");
+  lib.def("accumulate_heads(Tensor ri, Tensor w, Tensor rgb, Tensor probs, int n_rays) "
+          "-> (Tensor, Tensor, Tensor)");
 }
 
 TORCH_LIBRARY_IMPL(ap_hashgrid, CPU, lib) {
@@ -381,4 +436,5 @@ TORCH_LIBRARY_IMPL(ap_hashgrid, CPU, lib) {
   lib.impl("scatter", &scatter);
   lib.impl("sparse_adam", &sparse_adam);
   lib.impl("ray_index", &ray_index);
+  lib.impl("accumulate_heads", &accumulate_heads);
 }

@@ -12,6 +12,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from ap_mapper import _native
 from ap_mapper.errors import MapperError
 from ap_mapper.occupancy import OccupancyGrid, VoxelIndexer
 
@@ -501,10 +502,10 @@ def render_rays(
     acc = torch.zeros(r, c, device=dev)
     heads = _weighted_heads(field, rays, w, evaluated)
     if heads is not None:
-        ri, wk, rgb_k, probs_k = heads
+        ri, wk, rgb_k, logits_k = heads
         color.index_add_(0, ri, wk[:, None] * rgb_k)
         rgb_var.index_add_(0, ri, wk[:, None] * (rgb_k - color.index_select(0, ri)) ** 2)
-        acc.index_add_(0, ri, wk[:, None] * probs_k)
+        acc.index_add_(0, ri, wk[:, None] * torch.softmax(logits_k, dim=-1))
     return _finish(w, depth_samples, color, rgb_var, acc)
 
 
@@ -521,8 +522,8 @@ def _weighted_heads(
             ray * S + sample (N,) and the geometry features (N, G) of its evaluated samples.
 
     Returns:
-        ray index (K,), weight (K,), colour (K, 3) and class probabilities (K, C) of the
-        evaluated samples with a positive weight; None when there are none.
+        ray index (K,), weight (K,), colour (K, 3) and class logits (K, C) of the evaluated
+        samples with a positive weight; None when there are none.
     """
     kept = []
     w_flat = w.reshape(-1)
@@ -535,7 +536,31 @@ def _weighted_heads(
         return None
     ri, wk, geo = (torch.cat([k[i] for k in kept]) for i in range(3))
     rgb_k, logits_k = field.heads(geo, rays.directions.index_select(0, ri))
-    return ri, wk, rgb_k, torch.softmax(logits_k, dim=-1)
+    return ri, wk, rgb_k, logits_k
+
+
+def _accumulate_heads(
+    n_rays: int, ri: Tensor, wk: Tensor, rgb: Tensor, logits: Tensor
+) -> tuple[Tensor, Tensor, Tensor]:
+    """Per-ray sums of weighted samples: sum w c (R, 3), sum w c^2 (R, 3), sum w p (R, C).
+
+    p = softmax(logits). On the CPU the sums take one pass of the compiled kernel when it
+    is loaded (the same sums, bit for bit), else three index_add_ passes.
+    """
+    probs = torch.softmax(logits, dim=-1)
+    ops = _native.ops() if ri.device.type == "cpu" else None
+    if ops is not None:
+        return ops.accumulate_heads(ri.contiguous(), wk.contiguous(), rgb.contiguous(),
+                                    probs.contiguous(), n_rays)
+    c = probs.shape[1]
+    color = torch.zeros(n_rays, 3, device=ri.device)
+    color2 = torch.zeros(n_rays, 3, device=ri.device)
+    acc = torch.zeros(n_rays, c, device=ri.device)
+    wc = wk[:, None] * rgb
+    color.index_add_(0, ri, wc)
+    color2.index_add_(0, ri, wc * rgb)
+    acc.index_add_(0, ri, wk[:, None] * probs)
+    return color, color2, acc
 
 
 def _render_open(
@@ -558,15 +583,13 @@ def _render_open(
     r = rays.origins.shape[0]
     dev = rays.origins.device
     c = field.num_classes
-    color = torch.zeros(r, 3, device=dev)
-    color2 = torch.zeros(r, 3, device=dev)
-    acc = torch.zeros(r, c, device=dev)
     heads = _weighted_heads(field, rays, w, evaluated)
     if heads is not None:
-        ri, wk, rgb_k, probs_k = heads
-        color.index_add_(0, ri, wk[:, None] * rgb_k)
-        color2.index_add_(0, ri, wk[:, None] * rgb_k * rgb_k)
-        acc.index_add_(0, ri, wk[:, None] * probs_k)
+        color, color2, acc = _accumulate_heads(r, *heads)
+    else:
+        color = torch.zeros(r, 3, device=dev)
+        color2 = torch.zeros(r, 3, device=dev)
+        acc = torch.zeros(r, c, device=dev)
     w_field = w.sum(dim=1)
     depth = (w * depth_samples).sum(dim=1)
     depth2 = (w * depth_samples * depth_samples).sum(dim=1)
