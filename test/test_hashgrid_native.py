@@ -383,3 +383,40 @@ def test_planning_render_is_the_same_with_and_without_the_kernels(native_ops) ->
         assert torch.equal(a, b)
     # the field's samples count, and the members' priors differ
     assert float(got.rgb.std()) > 0.0 and not torch.equal(got.depth[0], got.depth[2])
+
+
+@needs_native
+@pytest.mark.parametrize("transmittance", [True, False])
+def test_sample_march_kernel_is_bit_identical_to_the_torch_sampler(native_ops, transmittance):
+    """Planning-render sample placement (no jitter) with include and exclude masks, rays that
+    miss the grid or end inside it, and padding, equals the torch passes bit for bit."""
+    from ap_mapper.occupancy import OccupancyGrid
+    from ap_mapper.rendering import Rays, march_rays, sample_rays
+
+    gen = torch.Generator().manual_seed(11)
+    grid = OccupancyGrid(LO, HI, 0.2, ref_step=0.01)
+    with torch.no_grad():
+        grid.density.copy_(torch.rand(grid.density.shape, generator=gen) * 30.0)
+        grid.binary.copy_(torch.rand(grid.binary.shape, generator=gen) < 0.3)
+    r = 600
+    o = torch.rand(r, 3, generator=gen) * 3.0
+    o[:40] = torch.tensor([-5.0, -5.0, -5.0])  # outside, many miss the box
+    d = torch.nn.functional.normalize(torch.randn(r, 3, generator=gen), dim=-1)
+    rays = Rays(o, d, torch.ones(r))
+    t_max = torch.rand(r, generator=gen) * 6.0
+    march = march_rays(rays, grid, near=0.05, far=8.0, t_max=t_max)
+    m = march.seg_lo.shape[1]
+    include = torch.rand(r, m, generator=gen) < 0.05
+    exclude = torch.rand(r, m, generator=gen) < 0.1
+    for inc, exc in ((None, None), (include, None), (None, exclude), (include, exclude)):
+        kw = dict(n_samples=12, min_step=0.01, near=0.05, far=8.0, march=march,
+                  grid_transmittance=transmittance, include=inc, exclude=exc)
+        got = sample_rays(rays, grid, **kw)
+        _native.disable()
+        try:
+            want = sample_rays(rays, grid, **kw)
+        finally:
+            _native.reset()
+        for a, b in zip(got, want, strict=True):
+            assert torch.equal(a, b)
+        assert 0 < int(got.valid.sum()) < got.valid.numel()

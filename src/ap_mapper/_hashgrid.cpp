@@ -1,6 +1,6 @@
 // CPU kernels of the mapper's hash grid (ap_mapper.hashgrid), of the row-sparse Adam step
 // of its tables (ap_mapper.optim), of voxel indices along rays (ap_mapper.occupancy) and of
-// the per-ray accumulation of the heads in planning renders (ap_mapper.rendering).
+// planning renders (ap_mapper.rendering: sample placement, per-ray sums of the heads).
 // Built and loaded at run time by ap_mapper._native; every kernel has a plain-torch twin that
 // gives the same results (tests: test/test_hashgrid_native.py).
 //
@@ -16,6 +16,7 @@
 #include <ATen/ops/zeros.h>
 #include <torch/library.h>
 
+#include <atomic>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -414,6 +415,124 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor> accumulate_heads(
   return {color, color2, acc};
 }
 
+// Deterministic sample placement along marched rays (rendering.sample_rays without jitter,
+// the planning renders): per ray, the occupied half-voxel segments (either end point in an
+// occupied voxel, or `include`, never `exclude`), cut where the grid's optical depth before a
+// segment reaches `tau_limit` (with `transmittance`), and n samples at the midpoints of equal
+// steps of that active length (at least min_step; samples past it are padding: t = t0,
+// delta = 0, valid false). The torch path takes some twenty passes over (R, M) tensors; this
+// is one pass per ray with the same float32 operations, the running sums in double and
+// rounded per element as torch's CPU cumsum does, and searchsorted(right) as a forward walk,
+// so t, delta and valid are bit-identical.
+std::tuple<at::Tensor, at::Tensor, at::Tensor> sample_march(
+    const at::Tensor& t0, const at::Tensor& seg_lo, const at::Tensor& seg_len,
+    const at::Tensor& idx, const at::Tensor& inside, const at::Tensor& binary,
+    const at::Tensor& density, const at::Tensor& include, const at::Tensor& exclude,
+    int64_t n_samples, double min_step, bool transmittance, double tau_limit) {
+  check_cpu_f32(t0, "t0");
+  check_cpu_f32(seg_lo, "seg_lo");
+  check_cpu_f32(seg_len, "seg_len");
+  const int64_t r = seg_lo.size(0), m = seg_lo.size(1);
+  TORCH_CHECK(seg_lo.dim() == 2 && m > 0 && seg_len.sizes() == seg_lo.sizes() &&
+                  t0.dim() == 1 && t0.size(0) == r, "t0 (R,), seg_lo and seg_len (R, M)");
+  TORCH_CHECK(idx.device().is_cpu() && idx.dtype() == at::kLong && idx.is_contiguous() &&
+                  idx.dim() == 2 && idx.size(0) == r && idx.size(1) == m + 1,
+              "idx must be a contiguous int64 (R, M + 1) CPU tensor");
+  TORCH_CHECK(inside.device().is_cpu() && inside.dtype() == at::kBool &&
+                  inside.is_contiguous() && inside.sizes() == idx.sizes(),
+              "inside must be a contiguous bool (R, M + 1) CPU tensor");
+  TORCH_CHECK(binary.device().is_cpu() && binary.dtype() == at::kBool &&
+                  binary.is_contiguous() && binary.dim() == 1, "binary must be a bool (N,) tensor");
+  const int64_t n_cells = binary.size(0);
+  if (transmittance) {
+    check_cpu_f32(density, "density");
+    TORCH_CHECK(density.dim() == 1 && density.size(0) == n_cells, "density must be (N,)");
+  }
+  for (const at::Tensor* mk : {&include, &exclude}) {
+    TORCH_CHECK(mk->numel() == 0 || (mk->device().is_cpu() && mk->dtype() == at::kBool &&
+                                     mk->is_contiguous() && mk->sizes() == seg_lo.sizes()),
+                "include and exclude must be empty or contiguous bool (R, M) tensors");
+  }
+  TORCH_CHECK(n_samples > 0, "n_samples must be > 0");
+  const int64_t* pidx = idx.data_ptr<int64_t>();
+  std::atomic<bool> bad_index{false};
+  auto t = at::empty({r, n_samples}, seg_lo.options());
+  auto delta = at::empty({r, n_samples}, seg_lo.options());
+  auto valid = at::empty({r, n_samples}, inside.options());
+  const float *pt0 = t0.data_ptr<float>(), *plo = seg_lo.data_ptr<float>();
+  const float* plen = seg_len.data_ptr<float>();
+  const bool *pin = inside.data_ptr<bool>(), *pbin = binary.data_ptr<bool>();
+  const float* pden = transmittance ? density.data_ptr<float>() : nullptr;
+  const bool* pinc = include.numel() ? include.data_ptr<bool>() : nullptr;
+  const bool* pexc = exclude.numel() ? exclude.data_ptr<bool>() : nullptr;
+  float *pt = t.data_ptr<float>(), *pd = delta.data_ptr<float>();
+  bool* pv = valid.data_ptr<bool>();
+  const float limit = static_cast<float>(tau_limit), min_f = static_cast<float>(min_step);
+  const float n_f = static_cast<float>(n_samples);
+  at::parallel_for(0, r, 256, [&](int64_t begin, int64_t end) {
+    std::vector<float> cum(m), act(m);
+    for (int64_t i = begin; i < end; ++i) {
+      const int64_t* ix = pidx + i * (m + 1);
+      const bool* in = pin + i * (m + 1);
+      const float* lo = plo + i * m;
+      const float* len = plen + i * m;
+      bool bad = false;
+      for (int64_t j = 0; j <= m; ++j) bad = bad || ix[j] < 0 || ix[j] >= n_cells;
+      if (bad) {  // reported after the loop; the ray gets padding only
+        bad_index.store(true);
+        for (int64_t k = 0; k < n_samples; ++k) {
+          pt[i * n_samples + k] = pt0[i];
+          pd[i * n_samples + k] = 0.0f;
+          pv[i * n_samples + k] = false;
+        }
+        continue;
+      }
+      // The running sums skip exact zeros (adding +0.0 changes no sum): most segments are
+      // empty, and the double additions are a chain of dependent latencies.
+      double tau_run = 0.0, run = 0.0;
+      bool occ_prev = pbin[ix[0]] && in[0];
+      float dens_prev = (transmittance && occ_prev) ? pden[ix[0]] : 0.0f;
+      for (int64_t j = 0; j < m; ++j) {
+        const bool occ_next = pbin[ix[j + 1]] && in[j + 1];
+        const float dens_next = (transmittance && occ_next) ? pden[ix[j + 1]] : 0.0f;
+        bool occ = occ_prev || occ_next;
+        if (pinc) occ = occ || pinc[i * m + j];
+        if (pexc) occ = occ && !pexc[i * m + j];
+        occ = occ && (len[j] > 0.0f);
+        bool active = occ;
+        if (transmittance) {
+          const float tau = (dens_prev > dens_next ? dens_prev : dens_next) * len[j];
+          if (tau != 0.0f) tau_run += static_cast<double>(tau);
+          const float before = static_cast<float>(tau_run) - tau;
+          active = occ && (before < limit);
+        }
+        act[j] = active ? len[j] : 0.0f;
+        if (act[j] != 0.0f) run += static_cast<double>(act[j]);
+        cum[j] = static_cast<float>(run);
+        occ_prev = occ_next;
+        dens_prev = dens_next;
+      }
+      const float total = cum[m - 1];
+      float step = total / n_f;
+      step = step < min_f ? min_f : step;
+      int64_t p = 0;
+      for (int64_t k = 0; k < n_samples; ++k) {
+        const float s = (static_cast<float>(k) + 0.5f) * step;
+        const bool v = s < total;
+        while (p < m && cum[p] <= s) ++p;
+        const int64_t jj = p < m - 1 ? p : m - 1;
+        const float start = cum[jj] - act[jj];
+        const float tv = lo[jj] + (s - start);
+        pt[i * n_samples + k] = v ? tv : pt0[i];
+        pd[i * n_samples + k] = v ? step : 0.0f;
+        pv[i * n_samples + k] = v;
+      }
+    }
+  });
+  TORCH_CHECK(!bad_index.load(), "voxel index out of range");
+  return {t, delta, valid};
+}
+
 }  // namespace
 
 TORCH_LIBRARY(ap_hashgrid, lib) {
@@ -429,6 +548,9 @@ TORCH_LIBRARY(ap_hashgrid, lib) {
           "int sz) -> (Tensor, Tensor)");
   lib.def("accumulate_heads(Tensor ri, Tensor w, Tensor rgb, Tensor probs, int n_rays) "
           "-> (Tensor, Tensor, Tensor)");
+  lib.def("sample_march(Tensor t0, Tensor seg_lo, Tensor seg_len, Tensor idx, Tensor inside, "
+          "Tensor binary, Tensor density, Tensor include, Tensor exclude, int n_samples, "
+          "float min_step, bool transmittance, float tau_limit) -> (Tensor, Tensor, Tensor)");
 }
 
 TORCH_LIBRARY_IMPL(ap_hashgrid, CPU, lib) {
@@ -437,4 +559,5 @@ TORCH_LIBRARY_IMPL(ap_hashgrid, CPU, lib) {
   lib.impl("sparse_adam", &sparse_adam);
   lib.impl("ray_index", &ray_index);
   lib.impl("accumulate_heads", &accumulate_heads);
+  lib.impl("sample_march", &sample_march);
 }

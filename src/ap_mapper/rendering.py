@@ -288,6 +288,8 @@ def sample_rays(
     (valid=False). Training passes t_max (observed depth plus a margin) and no grid
     transmittance: sampling must not follow the model's own density there, or an early
     over-estimate truncates rays before the true surface and the depth loss feeds it back.
+    Without jitter on the CPU a compiled kernel places the samples when it is loaded (the
+    same results, bit for bit).
 
     Args:
         rays: R rays.
@@ -314,6 +316,19 @@ def sample_rays(
         march = march_rays(rays, grid, near=near, far=far, t_max=t_max)
     t0, seg_lo, seg_len, idx, inside = march
     m = seg_lo.shape[1]
+    ops = _native.ops() if dev.type == "cpu" and not jitter else None
+    if ops is not None:
+        # one pass per ray, bit-identical to the passes below
+        empty = torch.empty(0, dtype=torch.bool)
+        t, delta, valid = ops.sample_march(
+            t0.contiguous(), seg_lo.contiguous(), seg_len.contiguous(), idx.contiguous(),
+            inside.contiguous(), grid.binary.contiguous(),
+            grid.density.contiguous() if grid_transmittance else torch.empty(0),
+            empty if include is None else include.contiguous(),
+            empty if exclude is None else exclude.contiguous(),
+            n_samples, float(min_step), bool(grid_transmittance), -math.log(_COARSE_EPS),
+        )
+        return Samples(t, delta, valid)
     occ_e = grid.binary[idx] & inside
     occ = occ_e[:, :-1] | occ_e[:, 1:]
     if include is not None:
