@@ -253,13 +253,18 @@ class SemanticField(nn.Module):
             x: (N, 3) world points, metres.
 
         Returns:
-            density (N,) 1/m and geometry features (N, G).
+            density (N,) 1/m and geometry features (N, G): float32 with autograd, else the
+            MLP's own dtype (bf16 when self.mixed).
         """
         enc = self.encoding(x)
         n = enc.shape[0]
-        h = self._mlp(self.density_mlp, enc)[:n].float()
+        h = self._mlp(self.density_mlp, enc)[:n]
+        if torch.is_grad_enabled():
+            h = h.float()
         # Truncated exponential with a negative bias: a fresh field is thin (~0.37 / m).
-        sigma = trunc_exp(h[:, 0] - 1.0)
+        sigma = trunc_exp(h[:, 0].float() - 1.0)
+        # Without autograd bf16 features stay bf16 (the heads' inputs are bf16 anyway; the
+        # same values, half the bytes to gather and copy).
         return sigma, h[:, 1:]
 
     def heads(self, geo: Tensor, d: Tensor) -> tuple[Tensor, Tensor]:
@@ -294,6 +299,8 @@ class SemanticField(nn.Module):
                 _FUSED_CPU_LINEAR = False
                 warnings.warn(f"ap_mapper: oneDNN's fused bf16 layers failed ({err}); "
                               f"using bf16 autocast", stacklevel=2)
+        if len({b.dtype for b in blocks}) > 1:
+            blocks = tuple(b.float() for b in blocks)
         x = _joined(blocks)
         with torch.autocast(x.device.type, dtype=torch.bfloat16, enabled=self.mixed):
             return mlp(_pad_rows(x, self.mixed))
