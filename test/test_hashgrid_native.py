@@ -353,30 +353,40 @@ def test_accumulate_heads_kernel_is_bit_identical_to_index_add(native_ops) -> No
         native_ops.accumulate_heads(ri + n, w, rgb, probs, n)
 
 
-@needs_native
-def test_planning_render_is_the_same_with_and_without_the_kernels(native_ops) -> None:
-    """A whole information render (three members: transparent, finite and solid priors on
-    never-observed voxels, the background) equals the torch path's."""
+def _planning_ensemble(native: bool):
     from ap_mapper.config import MapperConfig
     from ap_mapper.ensemble import Ensemble
-    from ap_mapper.synthetic import intrinsics, look_pose
 
     cfg = MapperConfig(bounds_min=LO, bounds_max=HI, num_classes=6, member_widths=(1.0, 0.5, 0.5),
                        hash_log2_table=12, density_hidden=16, head_hidden=16, device="cpu",
-                       precision="fp32", seed=2)
+                       precision="fp32", seed=2, native_kernels=native)
     ens = Ensemble(cfg)
     with torch.no_grad():
         for grid in ens.grids:
             grid.binary.fill_(True)
             grid.density.fill_(2.0)
-    poses = np.stack([look_pose(np.array([1.0 + 0.4 * i, 1.2, 1.0]), 0.7 * i) for i in range(4)])
     observed = torch.zeros(ens.grids[0].n_cells, dtype=torch.bool)
     observed[: observed.numel() // 2] = True
-    K = intrinsics(16, 12, 90.0)
-    got = ens.render_views(poses, 16, 12, K, observed=observed, information=True)
+    return ens, observed
+
+
+def _planning_render(ens, observed):
+    from ap_mapper.synthetic import intrinsics, look_pose
+
+    poses = np.stack([look_pose(np.array([1.0 + 0.4 * i, 1.2, 1.0]), 0.7 * i) for i in range(4)])
+    return ens.render_views(poses, 16, 12, intrinsics(16, 12, 90.0), observed=observed,
+                            information=True)
+
+
+@needs_native
+def test_planning_render_is_the_same_with_and_without_the_kernels(native_ops) -> None:
+    """A whole information render (three members: transparent, finite and solid priors on
+    never-observed voxels, the background) equals the torch path's."""
+    ens, observed = _planning_ensemble(True)
+    got = _planning_render(ens, observed)
     _native.disable()
     try:
-        want = ens.render_views(poses, 16, 12, K, observed=observed, information=True)
+        want = _planning_render(ens, observed)
     finally:
         _native.reset()
     for a, b in zip(got, want, strict=True):
@@ -420,3 +430,15 @@ def test_sample_march_kernel_is_bit_identical_to_the_torch_sampler(native_ops, t
         for a, b in zip(got, want, strict=True):
             assert torch.equal(a, b)
         assert 0 < int(got.valid.sum()) < got.valid.numel()
+
+
+def test_native_kernels_off_keeps_planning_renders_on_torch(monkeypatch) -> None:
+    """native_kernels: false never touches the compiled ops (not even to load them)."""
+
+    def refuse(*_a, **_k):
+        raise AssertionError("the compiled ops were asked for")
+
+    ens, observed = _planning_ensemble(False)
+    monkeypatch.setattr(_native, "ops", refuse)
+    out = _planning_render(ens, observed)
+    assert out.rgb.shape == (3, 4, 12, 16, 3) and bool(torch.isfinite(out.depth).all())

@@ -121,7 +121,7 @@ class Ensemble(nn.Module):
         )
         return render_rays(
             self.members[k], rays, samples, transmittance_eps=cfg.transmittance_eps,
-            compact=compact, background=background, prior=prior,
+            compact=compact, background=background, prior=prior, native=cfg.native_kernels,
         )
 
     def prior_density(self, k: int) -> float:

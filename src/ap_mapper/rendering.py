@@ -316,7 +316,8 @@ def sample_rays(
         march = march_rays(rays, grid, near=near, far=far, t_max=t_max)
     t0, seg_lo, seg_len, idx, inside = march
     m = seg_lo.shape[1]
-    ops = _native.ops() if dev.type == "cpu" and not jitter else None
+    ops = (_native.ops() if grid.use_native and dev.type == "cpu" and not jitter
+           and seg_lo.dtype == torch.float32 else None)
     if ops is not None:
         # one pass per ray, bit-identical to the passes below
         empty = torch.empty(0, dtype=torch.bool)
@@ -434,6 +435,7 @@ def render_rays(
     group: int = 4,
     background: Background | None = None,
     prior: UnknownPrior | None = None,
+    native: bool = True,
 ) -> RenderOutput:
     """Volume-render rays through a field.
 
@@ -452,6 +454,8 @@ def render_rays(
             proper distributions (weights sum to 1) and semantics are not renormalised.
         prior: the member's prior on never-observed segments (compact mode; the samples
             must not lie in those segments, see sample_rays' exclude).
+        native: let the compiled kernel sum the heads per ray when it is loaded (CPU;
+            cfg.native_kernels).
 
     Returns:
         The RenderOutput (R rays).
@@ -511,7 +515,7 @@ def render_rays(
     w = torch.where(w > 1e-5, w, torch.zeros_like(w))
     if background is not None or prior is not None:
         return _render_open(field, rays, samples, sigma, w, evaluated, depth_samples,
-                            transmittance_eps, background, prior)
+                            transmittance_eps, background, prior, native)
     color = torch.zeros(r, 3, device=dev)
     rgb_var = torch.zeros(r, 3, device=dev)
     acc = torch.zeros(r, c, device=dev)
@@ -555,15 +559,15 @@ def _weighted_heads(
 
 
 def _accumulate_heads(
-    n_rays: int, ri: Tensor, wk: Tensor, rgb: Tensor, logits: Tensor
+    n_rays: int, ri: Tensor, wk: Tensor, rgb: Tensor, logits: Tensor, native: bool = True
 ) -> tuple[Tensor, Tensor, Tensor]:
     """Per-ray sums of weighted samples: sum w c (R, 3), sum w c^2 (R, 3), sum w p (R, C).
 
     p = softmax(logits). On the CPU the sums take one pass of the compiled kernel when it
-    is loaded (the same sums, bit for bit), else three index_add_ passes.
+    is loaded and `native` (the same sums, bit for bit), else three index_add_ passes.
     """
     probs = torch.softmax(logits, dim=-1)
-    ops = _native.ops() if ri.device.type == "cpu" else None
+    ops = _native.ops() if native and ri.device.type == "cpu" else None
     if ops is not None:
         return ops.accumulate_heads(ri.contiguous(), wk.contiguous(), rgb.contiguous(),
                                     probs.contiguous(), n_rays)
@@ -589,6 +593,7 @@ def _render_open(
     transmittance_eps: float,
     background: Background | None,
     prior: UnknownPrior | None,
+    native: bool = True,
 ) -> RenderOutput:
     """Finish a compact render with the prior's segments and the background term.
 
@@ -600,7 +605,7 @@ def _render_open(
     c = field.num_classes
     heads = _weighted_heads(field, rays, w, evaluated)
     if heads is not None:
-        color, color2, acc = _accumulate_heads(r, *heads)
+        color, color2, acc = _accumulate_heads(r, *heads, native=native)
     else:
         color = torch.zeros(r, 3, device=dev)
         color2 = torch.zeros(r, 3, device=dev)
