@@ -353,13 +353,14 @@ def test_accumulate_heads_kernel_is_bit_identical_to_index_add(native_ops) -> No
         native_ops.accumulate_heads(ri + n, w, rgb, probs, n)
 
 
-def _planning_ensemble(native: bool):
+def _planning_ensemble(native: bool, widths=(1.0, 0.5, 0.5), transmittance: bool = False):
     from ap_mapper.config import MapperConfig
     from ap_mapper.ensemble import Ensemble
 
-    cfg = MapperConfig(bounds_min=LO, bounds_max=HI, num_classes=6, member_widths=(1.0, 0.5, 0.5),
+    cfg = MapperConfig(bounds_min=LO, bounds_max=HI, num_classes=6, member_widths=widths,
                        hash_log2_table=12, density_hidden=16, head_hidden=16, device="cpu",
-                       precision="fp32", seed=2, native_kernels=native)
+                       precision="fp32", seed=2, native_kernels=native,
+                       grid_transmittance=transmittance)
     ens = Ensemble(cfg)
     with torch.no_grad():
         for grid in ens.grids:
@@ -368,6 +369,14 @@ def _planning_ensemble(native: bool):
     observed = torch.zeros(ens.grids[0].n_cells, dtype=torch.bool)
     observed[: observed.numel() // 2] = True
     return ens, observed
+
+
+def _planning_rays(ens):
+    from ap_mapper.rendering import camera_rays
+    from ap_mapper.synthetic import intrinsics, look_pose
+
+    return camera_rays(16, 12, intrinsics(16, 12, 90.0),
+                       look_pose(np.array([1.0, 1.2, 1.0]), 0.0).astype(np.float32))
 
 
 def _planning_render(ens, observed):
@@ -379,10 +388,17 @@ def _planning_render(ens, observed):
 
 
 @needs_native
-def test_planning_render_is_the_same_with_and_without_the_kernels(native_ops) -> None:
-    """A whole information render (three members: transparent, finite and solid priors on
-    never-observed voxels, the background) equals the torch path's."""
-    ens, observed = _planning_ensemble(True)
+@pytest.mark.parametrize(("widths", "transmittance"), [((1.0, 0.5, 0.5), False),
+                                                       ((1.0, 0.5), False), ((1.0, 0.5), True)])
+def test_planning_render_is_the_same_with_and_without_the_kernels(native_ops, widths,
+                                                                  transmittance) -> None:
+    """A whole information render equals the torch path's: three members (transparent,
+    finite and solid priors on never-observed voxels: the kernels for sampling and sums),
+    two (transparent and solid: the march, priors and samples in one pass), the background."""
+    ens, observed = _planning_ensemble(True, widths, transmittance)
+    if len(widths) == 2:
+        rays = _planning_rays(ens)
+        assert ens._fused_information_samples(rays, observed) is not None
     got = _planning_render(ens, observed)
     _native.disable()
     try:
@@ -392,7 +408,7 @@ def test_planning_render_is_the_same_with_and_without_the_kernels(native_ops) ->
     for a, b in zip(got, want, strict=True):
         assert torch.equal(a, b)
     # the field's samples count, and the members' priors differ
-    assert float(got.rgb.std()) > 0.0 and not torch.equal(got.depth[0], got.depth[2])
+    assert float(got.rgb.std()) > 0.0 and not torch.equal(got.depth[0], got.depth[-1])
 
 
 @needs_native
@@ -432,13 +448,30 @@ def test_sample_march_kernel_is_bit_identical_to_the_torch_sampler(native_ops, t
         assert 0 < int(got.valid.sum()) < got.valid.numel()
 
 
-def test_native_kernels_off_keeps_planning_renders_on_torch(monkeypatch) -> None:
+@pytest.mark.parametrize("widths", [(1.0, 0.5, 0.5), (1.0, 0.5)])
+def test_native_kernels_off_keeps_planning_renders_on_torch(monkeypatch, widths) -> None:
     """native_kernels: false never touches the compiled ops (not even to load them)."""
 
     def refuse(*_a, **_k):
         raise AssertionError("the compiled ops were asked for")
 
-    ens, observed = _planning_ensemble(False)
+    ens, observed = _planning_ensemble(False, widths)
     monkeypatch.setattr(_native, "ops", refuse)
     out = _planning_render(ens, observed)
-    assert out.rgb.shape == (3, 4, 12, 16, 3) and bool(torch.isfinite(out.depth).all())
+    assert out.rgb.shape == (len(widths), 4, 12, 16, 3)
+    assert bool(torch.isfinite(out.depth).all())
+
+
+@needs_native
+def test_fused_march_matches_the_separate_passes(native_ops, monkeypatch) -> None:
+    """The one-pass march, priors and sampling give the render of the separate kernels."""
+    from ap_mapper.ensemble import Ensemble
+
+    ens, observed = _planning_ensemble(True, (1.0, 0.5))
+    got = _planning_render(ens, observed)
+    monkeypatch.setattr(Ensemble, "_fused_information_samples", lambda *_a: None)
+    want = _planning_render(ens, observed)
+    for a, b in zip(got, want, strict=True):
+        assert torch.equal(a, b)
+    # rays that meet never-observed voxels see the solid member's wall
+    assert float(got.depth[1].mean()) < float(got.depth[0].mean())

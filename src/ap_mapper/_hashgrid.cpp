@@ -20,6 +20,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <limits>
 #include <vector>
 
 namespace {
@@ -415,15 +416,82 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor> accumulate_heads(
   return {color, color2, acc};
 }
 
-// Deterministic sample placement along marched rays (rendering.sample_rays without jitter,
-// the planning renders): per ray, the occupied half-voxel segments (either end point in an
-// occupied voxel, or `include`, never `exclude`), cut where the grid's optical depth before a
-// segment reaches `tau_limit` (with `transmittance`), and n samples at the midpoints of equal
-// steps of that active length (at least min_step; samples past it are padding: t = t0,
-// delta = 0, valid false). The torch path takes some twenty passes over (R, M) tensors; this
-// is one pass per ray with the same float32 operations, the running sums in double and
-// rounded per element as torch's CPU cumsum does, and searchsorted(right) as a forward walk,
-// so t, delta and valid are bit-identical.
+// Active length of each of a ray's m segments and its running sum (rendering.sample_rays):
+// a segment is occupied when either end point's voxel is (ix, in: the m + 1 end points), or
+// `inc`, never when `exc` (null: none), and only with a positive length; with
+// `transmittance` it also needs the grid's optical depth before it below `limit`. The running
+// sums are in double, rounded per element, as torch's CPU cumsum does, and skip exact zeros
+// (adding +0.0 changes no sum; most segments are empty).
+inline void active_segments(const int64_t* ix, const bool* in, const float* len,
+                            const bool* binary, const float* density, const bool* inc,
+                            const bool* exc, int64_t m, bool transmittance, float limit,
+                            float* cum, float* act) {
+  double tau_run = 0.0, run = 0.0;
+  bool occ_prev = binary[ix[0]] && in[0];
+  float dens_prev = (transmittance && occ_prev) ? density[ix[0]] : 0.0f;
+  for (int64_t j = 0; j < m; ++j) {
+    const bool occ_next = binary[ix[j + 1]] && in[j + 1];
+    const float dens_next = (transmittance && occ_next) ? density[ix[j + 1]] : 0.0f;
+    bool occ = occ_prev || occ_next;
+    if (inc) occ = occ || inc[j];
+    if (exc) occ = occ && !exc[j];
+    occ = occ && (len[j] > 0.0f);
+    bool active = occ;
+    if (transmittance) {
+      const float tau = (dens_prev > dens_next ? dens_prev : dens_next) * len[j];
+      if (tau != 0.0f) tau_run += static_cast<double>(tau);
+      const float before = static_cast<float>(tau_run) - tau;
+      active = occ && (before < limit);
+    }
+    act[j] = active ? len[j] : 0.0f;
+    if (act[j] != 0.0f) run += static_cast<double>(act[j]);
+    cum[j] = static_cast<float>(run);
+    occ_prev = occ_next;
+    dens_prev = dens_next;
+  }
+}
+
+// n samples at the midpoints of equal steps of a ray's active length (at least min_step),
+// mapped back to distances; past the active length padding (t = t0, delta = 0, invalid).
+// searchsorted(cum, s, right=True) is a forward walk: the s increase.
+inline void place_samples(const float* cum, const float* act, const float* seg_lo, int64_t m,
+                          int64_t n, float min_step, float t0, float* t, float* delta,
+                          bool* valid) {
+  const float total = cum[m - 1];
+  float step = total / static_cast<float>(n);
+  step = step < min_step ? min_step : step;
+  int64_t p = 0;
+  for (int64_t k = 0; k < n; ++k) {
+    const float s = (static_cast<float>(k) + 0.5f) * step;
+    const bool v = s < total;
+    while (p < m && cum[p] <= s) ++p;
+    const int64_t j = p < m - 1 ? p : m - 1;
+    const float start = cum[j] - act[j];
+    const float tv = seg_lo[j] + (s - start);
+    t[k] = v ? tv : t0;
+    delta[k] = v ? step : 0.0f;
+    valid[k] = v;
+  }
+}
+
+inline void pad_samples(int64_t n, float t0, float* t, float* delta, bool* valid) {
+  for (int64_t k = 0; k < n; ++k) {
+    t[k] = t0;
+    delta[k] = 0.0f;
+    valid[k] = false;
+  }
+}
+
+void check_mask(const at::Tensor& t, const char* name, int64_t n) {
+  TORCH_CHECK(t.device().is_cpu() && t.dtype() == at::kBool && t.is_contiguous(), name,
+              " must be a contiguous bool CPU tensor");
+  TORCH_CHECK(t.size(-1) == n, name, " has ", t.size(-1), " voxels, expected ", n);
+}
+
+// Deterministic sample placement along marched rays (rendering.sample_rays without jitter):
+// per ray, active_segments then place_samples. The torch path takes some twenty passes over
+// (R, M) tensors; this is one pass per ray with the same float32 operations, so t, delta and
+// valid are bit-identical.
 std::tuple<at::Tensor, at::Tensor, at::Tensor> sample_march(
     const at::Tensor& t0, const at::Tensor& seg_lo, const at::Tensor& seg_len,
     const at::Tensor& idx, const at::Tensor& inside, const at::Tensor& binary,
@@ -441,9 +509,9 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor> sample_march(
   TORCH_CHECK(inside.device().is_cpu() && inside.dtype() == at::kBool &&
                   inside.is_contiguous() && inside.sizes() == idx.sizes(),
               "inside must be a contiguous bool (R, M + 1) CPU tensor");
-  TORCH_CHECK(binary.device().is_cpu() && binary.dtype() == at::kBool &&
-                  binary.is_contiguous() && binary.dim() == 1, "binary must be a bool (N,) tensor");
+  TORCH_CHECK(binary.dim() == 1, "binary must be (N,)");
   const int64_t n_cells = binary.size(0);
+  check_mask(binary, "binary", n_cells);
   if (transmittance) {
     check_cpu_f32(density, "density");
     TORCH_CHECK(density.dim() == 1 && density.size(0) == n_cells, "density must be (N,)");
@@ -468,69 +536,150 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor> sample_march(
   float *pt = t.data_ptr<float>(), *pd = delta.data_ptr<float>();
   bool* pv = valid.data_ptr<bool>();
   const float limit = static_cast<float>(tau_limit), min_f = static_cast<float>(min_step);
-  const float n_f = static_cast<float>(n_samples);
   at::parallel_for(0, r, 256, [&](int64_t begin, int64_t end) {
     std::vector<float> cum(m), act(m);
     for (int64_t i = begin; i < end; ++i) {
       const int64_t* ix = pidx + i * (m + 1);
-      const bool* in = pin + i * (m + 1);
-      const float* lo = plo + i * m;
-      const float* len = plen + i * m;
+      const int64_t o = i * n_samples;
       bool bad = false;
       for (int64_t j = 0; j <= m; ++j) bad = bad || ix[j] < 0 || ix[j] >= n_cells;
-      if (bad) {  // reported after the loop; the ray gets padding only
+      if (bad) {  // reported after the loop
         bad_index.store(true);
-        for (int64_t k = 0; k < n_samples; ++k) {
-          pt[i * n_samples + k] = pt0[i];
-          pd[i * n_samples + k] = 0.0f;
-          pv[i * n_samples + k] = false;
-        }
+        pad_samples(n_samples, pt0[i], pt + o, pd + o, pv + o);
         continue;
       }
-      // The running sums skip exact zeros (adding +0.0 changes no sum): most segments are
-      // empty, and the double additions are a chain of dependent latencies.
-      double tau_run = 0.0, run = 0.0;
-      bool occ_prev = pbin[ix[0]] && in[0];
-      float dens_prev = (transmittance && occ_prev) ? pden[ix[0]] : 0.0f;
-      for (int64_t j = 0; j < m; ++j) {
-        const bool occ_next = pbin[ix[j + 1]] && in[j + 1];
-        const float dens_next = (transmittance && occ_next) ? pden[ix[j + 1]] : 0.0f;
-        bool occ = occ_prev || occ_next;
-        if (pinc) occ = occ || pinc[i * m + j];
-        if (pexc) occ = occ && !pexc[i * m + j];
-        occ = occ && (len[j] > 0.0f);
-        bool active = occ;
-        if (transmittance) {
-          const float tau = (dens_prev > dens_next ? dens_prev : dens_next) * len[j];
-          if (tau != 0.0f) tau_run += static_cast<double>(tau);
-          const float before = static_cast<float>(tau_run) - tau;
-          active = occ && (before < limit);
-        }
-        act[j] = active ? len[j] : 0.0f;
-        if (act[j] != 0.0f) run += static_cast<double>(act[j]);
-        cum[j] = static_cast<float>(run);
-        occ_prev = occ_next;
-        dens_prev = dens_next;
-      }
-      const float total = cum[m - 1];
-      float step = total / n_f;
-      step = step < min_f ? min_f : step;
-      int64_t p = 0;
-      for (int64_t k = 0; k < n_samples; ++k) {
-        const float s = (static_cast<float>(k) + 0.5f) * step;
-        const bool v = s < total;
-        while (p < m && cum[p] <= s) ++p;
-        const int64_t jj = p < m - 1 ? p : m - 1;
-        const float start = cum[jj] - act[jj];
-        const float tv = lo[jj] + (s - start);
-        pt[i * n_samples + k] = v ? tv : pt0[i];
-        pd[i * n_samples + k] = v ? step : 0.0f;
-        pv[i * n_samples + k] = v;
-      }
+      active_segments(ix, pin + i * (m + 1), plen + i * m, pbin, pden,
+                      pinc ? pinc + i * m : nullptr, pexc ? pexc + i * m : nullptr, m,
+                      transmittance, limit, cum.data(), act.data());
+      place_samples(cum.data(), act.data(), plo + i * m, m, n_samples, min_f, pt0[i], pt + o,
+                    pd + o, pv + o);
     }
   });
   TORCH_CHECK(!bad_index.load(), "voxel index out of range");
   return {t, delta, valid};
+}
+
+// The planning renders' march, unknown-space priors and sample placement for every member in
+// one pass per ray, without the (R, M) march tensors (Ensemble.render_views with
+// unknown_space 'prior' where every member's prior is transparent or solid). Per ray: the
+// half-voxel segments from t0 (edges t0 + j * cs, clipped to t1: march_rays), the voxel of
+// each end point (ray_index's arithmetic), the never-observed segments (unknown_segments),
+// the first of them (the solid prior's wall: solid_prior), then per member the segments to
+// exclude (unknown ones; for a solid member also all from the wall on), active_segments and
+// place_samples. The same float32 operations as the torch path, so the samples and the wall
+// are bit-identical to march_rays + unknown_segments + solid_prior + sample_rays.
+// Returns t, delta, valid (K, R, S) and the wall distance (R,) (inf: no unknown segment).
+std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> march_sample(
+    const at::Tensor& o, const at::Tensor& d, const at::Tensor& t0, const at::Tensor& t1,
+    const at::Tensor& lo, double inv, int64_t sx, int64_t sy, int64_t sz, double half_voxel,
+    int64_t m, const at::Tensor& observed, const at::Tensor& binaries,
+    const at::Tensor& densities, const at::Tensor& solid, int64_t n_samples, double min_step,
+    bool transmittance, double tau_limit) {
+  check_cpu_f32(o, "origins");
+  check_cpu_f32(d, "directions");
+  check_cpu_f32(t0, "t0");
+  check_cpu_f32(t1, "t1");
+  check_cpu_f32(lo, "bounds_min");
+  const int64_t r = o.size(0);
+  TORCH_CHECK(o.dim() == 2 && o.size(1) == 3 && d.sizes() == o.sizes(),
+              "origins and directions must be (R, 3)");
+  TORCH_CHECK(t0.dim() == 1 && t0.size(0) == r && t1.sizes() == t0.sizes(), "t0, t1 (R,)");
+  TORCH_CHECK(lo.numel() == 3, "bounds_min must have 3 elements");
+  TORCH_CHECK(sx > 0 && sy > 0 && sz > 0 && sx * sy * sz < (int64_t(1) << 24),
+              "grid shape must be positive with fewer than 2^24 cells");
+  TORCH_CHECK(m > 0 && n_samples > 0, "m and n_samples must be > 0");
+  const int64_t n_cells = sx * sy * sz;
+  check_mask(observed, "observed", n_cells);
+  check_mask(binaries, "binaries", n_cells);
+  TORCH_CHECK(observed.dim() == 1 && binaries.dim() == 2, "observed (N,), binaries (K, N)");
+  const int64_t nk = binaries.size(0);
+  TORCH_CHECK(solid.device().is_cpu() && solid.dtype() == at::kBool && solid.is_contiguous() &&
+                  solid.dim() == 1 && solid.size(0) == nk, "solid must be a bool (K,) tensor");
+  if (transmittance) {
+    check_cpu_f32(densities, "densities");
+    TORCH_CHECK(densities.dim() == 2 && densities.size(0) == nk &&
+                    densities.size(1) == n_cells, "densities must be (K, N)");
+  }
+  auto t = at::empty({nk, r, n_samples}, o.options());
+  auto delta = at::empty({nk, r, n_samples}, o.options());
+  auto valid = at::empty({nk, r, n_samples}, o.options().dtype(at::kBool));
+  auto wall = at::empty({r}, o.options());
+  const float *po = o.data_ptr<float>(), *pd = d.data_ptr<float>();
+  const float *pt0 = t0.data_ptr<float>(), *pt1 = t1.data_ptr<float>();
+  const float* plo = lo.data_ptr<float>();
+  const bool *pobs = observed.data_ptr<bool>(), *pbin = binaries.data_ptr<bool>();
+  const bool* psolid = solid.data_ptr<bool>();
+  const float* pden = transmittance ? densities.data_ptr<float>() : nullptr;
+  float *pt = t.data_ptr<float>(), *pdl = delta.data_ptr<float>(), *pw = wall.data_ptr<float>();
+  bool* pv = valid.data_ptr<bool>();
+  const float invf = static_cast<float>(inv), cs = static_cast<float>(half_voxel);
+  const float hi[3] = {static_cast<float>(sx), static_cast<float>(sy), static_cast<float>(sz)};
+  const float fy = static_cast<float>(sy), fz = static_cast<float>(sz);
+  const float limit = static_cast<float>(tau_limit), min_f = static_cast<float>(min_step);
+  const float inf = std::numeric_limits<float>::infinity();
+  at::parallel_for(0, r, 128, [&](int64_t begin, int64_t end) {
+    std::vector<int64_t> ix(m + 1);
+    std::vector<char> in(m + 1), unknown(m), exc(m);
+    std::vector<float> edge(m + 1), tend(m + 1), flat(m + 1), seg_len(m), cum(m), act(m);
+    std::vector<char> fin_all(m + 1), in_all(m + 1);
+    for (int64_t i = begin; i < end; ++i) {
+      const float* oi = po + 3 * i;
+      const float* di = pd + 3 * i;
+      const float a = pt0[i], b = pt1[i];
+      // End points of the segments and their voxels, axis by axis (vectorisable loops).
+#pragma omp simd
+      for (int64_t j = 0; j <= m; ++j) {
+        const float e = a + static_cast<float>(j) * cs;
+        edge[j] = e;
+        tend[j] = e < b ? e : b;  // torch.minimum(edges, t1)
+        flat[j] = 0.0f;
+      }
+      for (int c = 0; c < 3; ++c) {
+        const float oc = oi[c], dc = di[c], lc = plo[c], hc = hi[c];
+#pragma omp simd
+        for (int64_t j = 0; j <= m; ++j) {
+          const float step = dc * tend[j];
+          const float p = oc + step;
+          float q = std::floor((p - lc) * invf);
+          const bool fin = std::isfinite(q);
+          const bool inside = (q >= 0.0f) && (q < hc);
+          q = q < 0.0f ? 0.0f : q;
+          q = q > hc - 1.0f ? hc - 1.0f : q;
+          // flat = (g0 * sy + g1) * sz + g2, accumulated in that order
+          flat[j] = c == 0 ? q : (c == 1 ? flat[j] * fy + q : flat[j] * fz + q);
+          fin_all[j] = c == 0 ? fin : (fin_all[j] && fin);
+          in_all[j] = c == 0 ? inside : (in_all[j] && inside);
+        }
+      }
+      for (int64_t j = 0; j <= m; ++j) {
+        ix[j] = fin_all[j] ? static_cast<int64_t>(flat[j]) : 0;
+        in[j] = fin_all[j] && in_all[j];
+      }
+      float w = inf;
+      for (int64_t j = 0; j < m; ++j) {
+        const float next = edge[j + 1] < b ? edge[j + 1] : b;
+        float len = next - edge[j];
+        len = len < 0.0f ? 0.0f : len;
+        seg_len[j] = len;
+        unknown[j] = !pobs[ix[j]] && in[j] && (len > 0.0f);
+        if (unknown[j] && w == inf) w = edge[j];
+      }
+      pw[i] = w;
+      for (int64_t k = 0; k < nk; ++k) {
+        for (int64_t j = 0; j < m; ++j) {
+          exc[j] = unknown[j] || (psolid[k] && edge[j] >= w);
+        }
+        const int64_t off = (k * r + i) * n_samples;
+        active_segments(ix.data(), reinterpret_cast<const bool*>(in.data()), seg_len.data(),
+                        pbin + k * n_cells, pden ? pden + k * n_cells : nullptr, nullptr,
+                        reinterpret_cast<const bool*>(exc.data()), m, transmittance, limit,
+                        cum.data(), act.data());
+        place_samples(cum.data(), act.data(), edge.data(), m, n_samples, min_f, a, pt + off,
+                      pdl + off, pv + off);
+      }
+    }
+  });
+  return {t, delta, valid, wall};
 }
 
 }  // namespace
@@ -551,6 +700,10 @@ TORCH_LIBRARY(ap_hashgrid, lib) {
   lib.def("sample_march(Tensor t0, Tensor seg_lo, Tensor seg_len, Tensor idx, Tensor inside, "
           "Tensor binary, Tensor density, Tensor include, Tensor exclude, int n_samples, "
           "float min_step, bool transmittance, float tau_limit) -> (Tensor, Tensor, Tensor)");
+  lib.def("march_sample(Tensor o, Tensor d, Tensor t0, Tensor t1, Tensor lo, float inv, "
+          "int sx, int sy, int sz, float half_voxel, int m, Tensor observed, Tensor binaries, "
+          "Tensor densities, Tensor solid, int n_samples, float min_step, bool transmittance, "
+          "float tau_limit) -> (Tensor, Tensor, Tensor, Tensor)");
 }
 
 TORCH_LIBRARY_IMPL(ap_hashgrid, CPU, lib) {
@@ -560,4 +713,5 @@ TORCH_LIBRARY_IMPL(ap_hashgrid, CPU, lib) {
   lib.impl("ray_index", &ray_index);
   lib.impl("accumulate_heads", &accumulate_heads);
   lib.impl("sample_march", &sample_march);
+  lib.impl("march_sample", &march_sample);
 }

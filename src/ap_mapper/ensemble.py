@@ -19,8 +19,10 @@ from ap_mapper.rendering import (
     RayMarch,
     Rays,
     RenderOutput,
+    Samples,
     UnknownPrior,
     camera_rays,
+    march_and_sample,
     march_rays,
     render_rays,
     sample_rays,
@@ -199,6 +201,11 @@ class Ensemble(nn.Module):
         chunks: list[list[RenderOutput]] = [[] for _ in range(self.n_members)]
         for b0 in range(0, T.shape[0], vb):
             rays = camera_rays(width, height, K, T[b0:b0 + vb], device=self.device_name)
+            fused = self._fused_information_samples(rays, observed) if information else None
+            if fused is not None:
+                for k, out in enumerate(self._render_fused(rays, *fused, lock)):
+                    chunks[k].append(RenderOutput(*(f.cpu() for f in out)))
+                continue
             march = self.march(rays)
             unknown = (
                 self.unknown_segments(march, observed)
@@ -219,6 +226,55 @@ class Ensemble(nn.Module):
             stacked = torch.stack(per_member, dim=0)
             fields.append(stacked.reshape(self.n_members, b, height, width, *stacked.shape[2:]))
         return RenderOutput(*fields)
+
+    def _fused_information_samples(
+        self, rays: Rays, observed: Tensor | None
+    ) -> tuple[list[Samples], Tensor] | None:
+        """All members' samples of an information render from one compiled pass, or None.
+
+        It applies with unknown_space 'prior' and an observed mask where every member's prior
+        is transparent or solid and the kernel is loaded (:func:`march_and_sample`).
+        """
+        cfg = self.cfg
+        if observed is None or cfg.unknown_space != "prior" or not cfg.native_kernels:
+            return None
+        densities = [self.prior_density(k) for k in range(self.n_members)]
+        if not all(d == 0.0 or math.isinf(d) for d in densities):
+            return None
+        if observed.numel() != self.grids[0].n_cells:
+            raise MapperError(
+                f"observed mask has {observed.numel()} voxels, the grids {self.grids[0].n_cells}"
+            )
+        solid = [math.isinf(d) for d in densities]
+        return march_and_sample(
+            rays, list(self.grids), observed, solid, n_samples=cfg.render_samples,
+            min_step=cfg.min_step, near=cfg.near, far=cfg.far,
+            grid_transmittance=cfg.grid_transmittance,
+        )
+
+    def _render_fused(
+        self, rays: Rays, samples: list[Samples], wall: Tensor, lock: LockFactory
+    ) -> list[RenderOutput]:
+        """Every member's information render from :meth:`_fused_information_samples`.
+
+        As :meth:`render_member` renders them: the background, a solid member's wall.
+        """
+        cfg = self.cfg
+        background = (Background(cfg.far, cfg.background_depth_var)
+                      if cfg.render_background else None)
+        none = torch.empty(0)
+        outs = []
+        for k in range(self.n_members):
+            # a solid prior needs only its wall (the segments serve finite priors)
+            prior = (UnknownPrior(none, none, none, math.inf, wall)
+                     if math.isinf(self.prior_density(k)) else None)
+            with lock():
+                outs.append(render_rays(
+                    self.members[k], rays, samples[k], transmittance_eps=cfg.transmittance_eps,
+                    compact=True, background=background, prior=prior,
+                    native=cfg.native_kernels,
+                ))
+        return outs
 
     @torch.no_grad()
     def density_at(self, x: Tensor, chunk: int = 65536) -> Tensor:

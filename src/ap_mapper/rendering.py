@@ -6,6 +6,7 @@ Shapes: R rays, S samples per ray (fixed, padded: invalid samples carry no weigh
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import NamedTuple, Protocol
 
 import numpy as np
@@ -224,6 +225,12 @@ class RayMarch(NamedTuple):
     """(R, M + 1) whether each end point lies in the grid."""
 
 
+def _march_length(t0: Tensor, t1: Tensor, cs: float) -> int:
+    """Segments per ray of a march: the longest ray's, rounded up to a multiple of 8."""
+    span = float((t1 - t0).max()) if t0.numel() else 0.0
+    return max(8, -(-(int(math.ceil(max(span, 0.0) / cs)) + 1) // 8) * 8)
+
+
 def march_rays(
     rays: Rays,
     grid: VoxelIndexer,
@@ -252,8 +259,7 @@ def march_rays(
     if t_max is not None:
         t1 = torch.minimum(t1, t_max)
     cs = grid.voxel_size * 0.5
-    span = float((t1 - t0).max()) if t0.numel() else 0.0
-    m = max(8, -(-(int(math.ceil(max(span, 0.0) / cs)) + 1) // 8) * 8)
+    m = _march_length(t0, t1, cs)
     edges = t0[:, None] + torch.arange(m + 1, device=dev, dtype=t0.dtype)[None] * cs  # (R, M+1)
     seg_lo = edges[:, :-1]
     seg_len = (torch.minimum(edges[:, 1:], t1[:, None]) - seg_lo).clamp(min=0.0)  # (R, M)
@@ -361,6 +367,65 @@ def sample_rays(
     t = torch.where(valid, t, t0[:, None])
     delta = torch.where(valid, step[:, None].expand(r, n_samples), torch.zeros_like(t))
     return Samples(t, delta, valid)
+
+
+def march_and_sample(
+    rays: Rays,
+    grids: Sequence[OccupancyGrid],
+    observed: Tensor,
+    solid: Sequence[bool],
+    *,
+    n_samples: int,
+    min_step: float,
+    near: float,
+    far: float,
+    grid_transmittance: bool,
+) -> tuple[list[Samples], Tensor] | None:
+    """Every member's samples for an information render in one compiled pass per ray.
+
+    The same results, bit for bit, as :func:`march_rays`, the never-observed segments of
+    ``observed``, :func:`solid_prior` for the members marked ``solid`` (the others exclude
+    the unknown segments and see through them) and :func:`sample_rays` without jitter, but
+    without the (R, M) march tensors. None where the compiled kernel does not apply (not
+    loaded, not the CPU, grids of 2^24 cells or more, any grid with use_native off): then
+    take that path.
+
+    Args:
+        rays: R rays (float32).
+        grids: the members' occupancy grids (one shape).
+        observed: (n_cells,) bool observed-voxel mask over that shape.
+        solid: per member, whether its prior on never-observed voxels is solid.
+        n_samples: S, samples per ray.
+        min_step: smallest spacing, metres.
+        near: near distance, metres.
+        far: far limit, metres.
+        grid_transmittance: stop where the grid's density makes the ray opaque.
+
+    Returns:
+        Per member its Samples, and the (R,) distance of the first never-observed segment
+        (inf: none; the solid members' wall); or None.
+    """
+    g0 = grids[0]
+    dev = rays.origins.device
+    if (dev.type != "cpu" or g0.n_cells >= 2**24 or not all(g.use_native for g in grids)
+            or rays.origins.dtype != torch.float32):
+        return None
+    ops = _native.ops()
+    if ops is None:
+        return None
+    t0, t1 = ray_aabb(rays, g0.bounds_min, g0.bounds_max, near, far)
+    cs = g0.voxel_size * 0.5
+    binaries = torch.stack([g.binary for g in grids])
+    densities = (torch.stack([g.density for g in grids]) if grid_transmittance
+                 else torch.empty(0))
+    t, delta, valid, wall = ops.march_sample(
+        rays.origins.contiguous(), rays.directions.contiguous(), t0.contiguous(),
+        t1.contiguous(), g0.bounds_min, 1.0 / g0.voxel_size, *g0.shape, cs,
+        _march_length(t0, t1, cs), observed.to(dev, torch.bool).reshape(-1).contiguous(), binaries,
+        densities, torch.tensor(list(solid), dtype=torch.bool), n_samples, float(min_step),
+        bool(grid_transmittance), -math.log(_COARSE_EPS),
+    )
+    return [Samples(t[k], delta[k], valid[k]) for k in range(len(grids))], wall
 
 
 def weights_from_density(
@@ -685,6 +750,7 @@ __all__ = [
     "UnknownPrior",
     "camera_rays",
     "composite",
+    "march_and_sample",
     "march_rays",
     "pixel_rays",
     "ray_aabb",
