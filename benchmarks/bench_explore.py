@@ -320,18 +320,19 @@ def information_table(runs: Sequence[RunResult]) -> str:
 
 
 def replay_rule(run: RunResult, threshold: float, patience: int,
-                relative: float = 0.0) -> dict[str, float]:
+                relative: float = 0.0, window: int = 0) -> dict[str, float]:
     """Where the termination rule would have fired on a run's recorded information.
 
     The rule only stops a run (it never changes the choice), so replaying
     :class:`ap_planner.information.Termination` on the recorded sequence of ``best_pi -
     reference_pi`` (``best_pi`` where no reference was scored) is what a run with that rule
-    would have done, up to the runs' nondeterminism. Returns the firing ``iteration``,
-    ``distance_m`` and ``found_fraction`` (nan: it never fired).
+    would have done, up to the runs' nondeterminism. ``window`` (0: in a row) is the
+    rule's look-back (a window shorter than ``patience`` counts as ``patience``). Returns
+    the firing ``iteration``, ``distance_m`` and ``found_fraction`` (nan: it never fired).
     """
     from ap_planner.information import Termination
 
-    rule = Termination(threshold, patience, relative)
+    rule = Termination(threshold, patience, relative, max(window, patience) if window else 0)
     for r in run.iterations:
         if r.iteration == 0 or not math.isfinite(r.best_pi):
             continue
@@ -343,7 +344,7 @@ def replay_rule(run: RunResult, threshold: float, patience: int,
 
 
 def rule_table(runs: Sequence[RunResult], thresholds: Sequence[float], patience: int,
-               relative: float = 0.0) -> str:
+               relative: float = 0.0, window: int = 0) -> str:
     """Per PI run: the rule's firing distance and found fraction for each threshold."""
     head = " | ".join(f"threshold {t:g}" for t in thresholds)
     lines = [f"| scene | seed | objects at the end | {head} |",
@@ -353,7 +354,7 @@ def rule_table(runs: Sequence[RunResult], thresholds: Sequence[float], patience:
             continue
         cells = []
         for t in thresholds:
-            f = replay_rule(r, t, patience, relative)
+            f = replay_rule(r, t, patience, relative, window)
             cells.append("never" if not math.isfinite(f["iteration"]) else
                          f"{f['distance_m']:.1f} m, {100 * f['found_fraction']:.0f} %")
         end = r.iterations[-1].objects_found if r.iterations else 0
@@ -583,11 +584,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     rule = PlannerConfig.from_dict(
         load_profile(args.rule_profile or args.profile)["planner"]).information
     thresholds = sorted({float(rule.threshold), *args.replay_thresholds})
+    window = int(rule.window)
     for patience in sorted({int(rule.patience), *args.replay_patience}):
-        print(f"Termination rule replayed on the PI runs (patience {patience}; fired at: "
+        look = (f"{patience} of the last {max(window, patience)}" if window > patience
+                else f"patience {patience} in a row")
+        print(f"Termination rule replayed on the PI runs ({look}; fired at: "
               "distance, objects found)\n\n"
               + rule_table(runs, thresholds, patience,
-                           float(rule.threshold_relative)) + "\n")
+                           float(rule.threshold_relative), window) + "\n")
     time_scale = float(sim_params.get("time_scale", 1.0))
     print(f"Wall time per planning iteration (mean; flight time = wall x time_scale "
           f"{time_scale:g})\n\n" + timing_table(runs, time_scale) + "\n")

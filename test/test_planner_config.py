@@ -27,6 +27,7 @@ _SPECIAL = {
     "minsnap.method": "osqp",
     "minsnap.eps": (1e-3, 1e-5),
     "minsnap.constraint_tol": 1e-8,
+    "information.window": 9,  # >= the test value of patience (6)
 }
 
 

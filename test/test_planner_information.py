@@ -506,3 +506,30 @@ def test_planner_with_excess_aggregation_scores_against_the_flown_median():
     assert planner.floor == pytest.approx(1.4)
     assert rec.best_pi == pytest.approx(0.0, abs=1e-9)  # nothing above the floor
     assert rec.reference_pi == pytest.approx(0.0, abs=1e-9)
+
+
+def test_windowed_termination_lets_one_high_iteration_pass():
+    """'patience of the last window' low iterations fire where 'patience in a row' does not:
+    the demo run of session 14 had one iteration at 0.256 among lows at 0.25."""
+    seq = [1.0, 0.2, 0.1, 0.15, 0.256, 0.1, 0.2, 0.05, 0.1]
+    in_a_row = Termination(threshold=0.25, patience=6)
+    windowed = Termination(threshold=0.25, patience=6, window=8)
+    fired_row = [in_a_row.update(x) for x in seq]
+    fired_win = [windowed.update(x) for x in seq]
+    assert not any(fired_row) and in_a_row.low_count == 4
+    # lows at indices 1-3 and 5-7 make six of the last eight at index 7
+    assert fired_win == [False] * 7 + [True, True]
+    assert windowed.low_count == 6
+    # a window equal to the patience is the rule in a row, count included
+    same = Termination(threshold=0.25, patience=3, window=3)
+    plain = Termination(threshold=0.25, patience=3)
+    for x in (0.1, 0.3, 0.1, 0.1, 0.2):
+        assert same.update(x) == plain.update(x) and same.low_count == plain.low_count
+    assert plain.terminated
+    # old lows slide out of the window
+    slide = Termination(threshold=0.25, patience=2, window=3)
+    assert [slide.update(x) for x in (0.1, 0.9, 0.9, 0.1, 0.9)] == [False] * 5
+    with pytest.raises(PlannerError, match="window"):
+        Termination(patience=5, window=4)
+    with pytest.raises(PlannerError, match="window"):
+        PlannerConfig.from_dict({"information": {"patience": 8, "window": 6}})

@@ -53,12 +53,16 @@ planner:
     w_occupancy: 2.0
     # Termination: the best candidate's information in excess of the best of 10 windows of
     # already-flown views (the members' disagreement on observed views is a floor no flight
-    # reduces) stays below 0.25 nats for 8 iterations. Chosen from the rule replayed on the
-    # bench_explore runs (3 scenes of 3 families x 2 seeds, docs/benchmarks.md "Session 4"):
-    # patience 5 fired at 85-87 % of the objects on loft:1; 8 never fired before 95 %.
-    # The frontier baseline ends after `patience` iterations without a reachable frontier.
-    threshold: 0.25
+    # reduces) is below 0.30 nats on 8 of the last 10 iterations. Chosen from the rule
+    # replayed on 27 runs (3 scenes of 3 families x 4 seeds x 2 variants, and 3 demo runs;
+    # docs/benchmarks.md "Session 14"): 8 in a row below 0.25 (sessions 4-13) fired after
+    # >= 95 % of the objects on 16 of them and never on 8, where one iteration just above
+    # the threshold started the count again; 8 of 10 below 0.30 on 21 (the 4 early ones
+    # include 3 runs that never found 95 %). The frontier baseline ends after `patience`
+    # iterations without a reachable frontier.
+    threshold: 0.30
     patience: 8
+    window: 10
     reference_views: 80  # 10 flown groups of n_views, compared best against best
     distance_discount: 0.0
     distance_cost: 0.02

@@ -292,7 +292,12 @@ class InformationConfig:
     threshold: float = 0.15
     """Termination threshold on the best candidate's score, nats."""
     patience: int = 5
-    """Consecutive iterations below ``threshold`` that end the exploration."""
+    """Iterations below ``threshold`` that end the exploration: in a row, or within the last
+    ``window`` iterations."""
+    window: int = 0
+    """Iterations the termination rule looks back over (0: ``patience``, the low iterations
+    in a row; >= ``patience``): with a longer window one high iteration among low ones does
+    not start the count again."""
     reference_views: int = 8
     """Already-flown views scored with every iteration's candidates (0: none, the raw best as
     the paper). With some,
@@ -342,6 +347,11 @@ class InformationConfig:
             )
         if int(self.patience) != self.patience or self.patience < 1:
             raise PlannerError(f"InformationConfig.patience must be >= 1, got {self.patience!r}")
+        if int(self.window) != self.window or (self.window != 0 and self.window < self.patience):
+            raise PlannerError(
+                f"InformationConfig.window must be 0 or an int >= patience ({self.patience}), "
+                f"got {self.window!r}"
+            )
 
     @property
     def weights(self) -> tuple[float, float, float, float]:

@@ -163,31 +163,42 @@ def score_views(entropies: ViewEntropies, config: InformationConfig | None = Non
 
 @dataclass
 class Termination:
-    """Stop when the best score stays low for ``patience`` iterations in a row.
+    """Stop when the best score is low on ``patience`` of the last ``window`` iterations.
 
     Low means below ``threshold`` or, with ``relative`` > 0, below ``relative`` times the
     highest score of the run so far (its peak): a scale-free rule that holds whatever the
-    information's absolute scale (scene, members, profile) is.
+    information's absolute scale (scene, members, profile) is. ``window`` 0 (or equal to
+    ``patience``) is the rule "``patience`` low iterations in a row"; a longer window lets
+    one or two high iterations pass without starting the count again.
     """
 
     threshold: float = 0.15
     """Score below which an iteration counts as low, nats."""
     patience: int = 5
-    """Consecutive low iterations that terminate."""
+    """Low iterations (within the window) that terminate."""
     relative: float = 0.0
     """Share of the run's peak score below which an iteration counts as low too (0: off)."""
+    window: int = 0
+    """Iterations the rule looks back over (0: ``patience``, i.e. low ones in a row)."""
     low_count: int = field(default=0, init=False)
-    """Current run of low iterations."""
+    """Low iterations counted now: the current run of them (in a row), or those within the
+    window."""
     terminated: bool = field(default=False, init=False)
     """Whether the rule has fired (it stays fired)."""
     peak: float = field(default=-np.inf, init=False)
     """Highest score recorded so far."""
+    _recent: list[bool] = field(default_factory=list, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.patience < 1:
             raise PlannerError(f"termination patience must be >= 1, got {self.patience}")
         if not 0.0 <= self.relative < 1.0:
             raise PlannerError(f"termination relative must lie in [0, 1), got {self.relative}")
+        if self.window != 0 and self.window < self.patience:
+            raise PlannerError(
+                f"termination window must be 0 or >= patience ({self.patience}), got "
+                f"{self.window}"
+            )
 
     @property
     def level(self) -> float:
@@ -199,7 +210,13 @@ class Termination:
     def update(self, best: float) -> bool:
         """Record one iteration's best score; returns whether exploration has terminated."""
         if not self.terminated:
+            low = best < self.level
             self.peak = max(self.peak, best)
-            self.low_count = self.low_count + 1 if best < self.level else 0
+            window = self.window or self.patience
+            if window == self.patience:
+                self.low_count = self.low_count + 1 if low else 0
+            else:
+                self._recent = [*self._recent, low][-window:]
+                self.low_count = sum(self._recent)
             self.terminated = self.low_count >= self.patience
         return self.terminated

@@ -516,7 +516,7 @@ class PIPlanner:
         self.rng = np.random.default_rng(config.seed if seed is None else seed)
         self.termination = Termination(
             self.information.threshold, self.information.patience,
-            self.information.threshold_relative,
+            self.information.threshold_relative, int(self.information.window),
         )
         self.guard = ProgressGuard(config.progress)
         self.iteration = 0
