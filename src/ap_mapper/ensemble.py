@@ -201,7 +201,10 @@ class Ensemble(nn.Module):
         chunks: list[list[RenderOutput]] = [[] for _ in range(self.n_members)]
         for b0 in range(0, T.shape[0], vb):
             rays = camera_rays(width, height, K, T[b0:b0 + vb], device=self.device_name)
-            fused = self._fused_information_samples(rays, observed) if information else None
+            fused = None
+            if information:
+                with lock():  # the grids are the training thread's too
+                    fused = self._fused_information_samples(rays, observed)
             if fused is not None:
                 for k, out in enumerate(self._render_fused(rays, *fused, lock)):
                     chunks[k].append(RenderOutput(*(f.cpu() for f in out)))
