@@ -475,3 +475,13 @@ def test_fused_march_matches_the_separate_passes(native_ops, monkeypatch) -> Non
         assert torch.equal(a, b)
     # rays that meet never-observed voxels see the solid member's wall
     assert float(got.depth[1].mean()) < float(got.depth[0].mean())
+
+
+@pytest.mark.parametrize("widths", [(1.0, 0.5), (1.0, 0.5, 0.5)])
+def test_an_observed_mask_of_another_grid_is_refused(widths) -> None:
+    """Fused or not, an observed mask that does not match the grids is a clear error."""
+    from ap_mapper.errors import MapperError
+
+    ens, observed = _planning_ensemble(True, widths)
+    with pytest.raises(MapperError, match="observed mask has"):
+        _planning_render(ens, observed[:-1])

@@ -137,6 +137,15 @@ class Ensemble(nn.Module):
         alpha = k / (m - 1) if m > 1 else 0.0
         return math.inf if alpha >= 1.0 else -math.log1p(-alpha) / self.cfg.voxel_size
 
+    def _observed_mask(self, observed: Tensor, device: torch.device | str) -> Tensor:
+        """The flat observed-voxel mask on `device`, checked against the grids' size."""
+        obs = observed.to(device).reshape(-1)
+        if obs.numel() != self.grids[0].n_cells:
+            raise MapperError(
+                f"observed mask has {obs.numel()} voxels, the grids {self.grids[0].n_cells}"
+            )
+        return obs
+
     def unknown_segments(self, march: RayMarch, observed: Tensor) -> Tensor:
         """(R, M) bool: march segments that start in a never-observed voxel of the grid.
 
@@ -144,11 +153,7 @@ class Ensemble(nn.Module):
             march: the rays' march.
             observed: (n_cells,) bool observed mask over the members' grid (same shape).
         """
-        obs = observed.to(march.idx.device).reshape(-1)
-        if obs.numel() != self.grids[0].n_cells:
-            raise MapperError(
-                f"observed mask has {obs.numel()} voxels, the grids {self.grids[0].n_cells}"
-            )
+        obs = self._observed_mask(observed, march.idx.device)
         start = march.idx[:, :-1]
         return ~obs[start] & march.inside[:, :-1] & (march.seg_len > 0)
 
@@ -244,13 +249,10 @@ class Ensemble(nn.Module):
         densities = [self.prior_density(k) for k in range(self.n_members)]
         if not all(d == 0.0 or math.isinf(d) for d in densities):
             return None
-        if observed.numel() != self.grids[0].n_cells:
-            raise MapperError(
-                f"observed mask has {observed.numel()} voxels, the grids {self.grids[0].n_cells}"
-            )
+        obs = self._observed_mask(observed, rays.origins.device)
         solid = [math.isinf(d) for d in densities]
         return march_and_sample(
-            rays, list(self.grids), observed, solid, n_samples=cfg.render_samples,
+            rays, list(self.grids), obs, solid, n_samples=cfg.render_samples,
             min_step=cfg.min_step, near=cfg.near, far=cfg.far,
             grid_transmittance=cfg.grid_transmittance,
         )
