@@ -621,7 +621,7 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> march_sample(
     std::vector<int64_t> ix(m + 1);
     std::vector<char> in(m + 1), unknown(m), exc(m);
     std::vector<float> edge(m + 1), tend(m + 1), flat(m + 1), seg_len(m), cum(m), act(m);
-    std::vector<char> fin_all(m + 1), in_all(m + 1), occ_e(m + 1);
+    std::vector<char> fin_all(m + 1), in_all(m + 1);
     for (int64_t i = begin; i < end; ++i) {
       const float* oi = po + 3 * i;
       const float* di = pd + 3 * i;
@@ -670,26 +670,10 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> march_sample(
           exc[j] = unknown[j] || (psolid[k] && edge[j] >= w);
         }
         const int64_t off = (k * r + i) * n_samples;
-        const bool* bk = pbin + k * n_cells;
-        if (transmittance) {
-          active_segments(ix.data(), reinterpret_cast<const bool*>(in.data()), seg_len.data(),
-                          bk, pden + k * n_cells, nullptr,
-                          reinterpret_cast<const bool*>(exc.data()), m, true, limit,
-                          cum.data(), act.data());
-        } else {
-          // active_segments without transmittance, in vectorisable passes
-          for (int64_t j = 0; j <= m; ++j) occ_e[j] = bk[ix[j]] && in[j];
-#pragma omp simd
-          for (int64_t j = 0; j < m; ++j) {
-            const bool occ = (occ_e[j] || occ_e[j + 1]) && !exc[j] && (seg_len[j] > 0.0f);
-            act[j] = occ ? seg_len[j] : 0.0f;
-          }
-          double run = 0.0;
-          for (int64_t j = 0; j < m; ++j) {
-            if (act[j] != 0.0f) run += static_cast<double>(act[j]);
-            cum[j] = static_cast<float>(run);
-          }
-        }
+        active_segments(ix.data(), reinterpret_cast<const bool*>(in.data()), seg_len.data(),
+                        pbin + k * n_cells, pden ? pden + k * n_cells : nullptr, nullptr,
+                        reinterpret_cast<const bool*>(exc.data()), m, transmittance, limit,
+                        cum.data(), act.data());
         place_samples(cum.data(), act.data(), edge.data(), m, n_samples, min_f, a, pt + off,
                       pdl + off, pv + off);
       }

@@ -210,8 +210,8 @@ class Termination:
     def update(self, best: float) -> bool:
         """Record one iteration's best score; returns whether exploration has terminated."""
         if not self.terminated:
-            low = best < self.level
             self.peak = max(self.peak, best)
+            low = best < self.level
             window = self.window or self.patience
             if window == self.patience:
                 self.low_count = self.low_count + 1 if low else 0
