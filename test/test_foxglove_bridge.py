@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
@@ -140,12 +141,17 @@ def bridged_run(tmp_path_factory, ros_env):
     log = out.parent / "explore.log"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     # The run must outlast the client (the tiny profile's two iterations take ~15 s, about
-    # what the client needs): it gets many iterations and the test stops it with Ctrl-C
-    # once the client is done, as a user would.
+    # what the client needs): it gets many iterations, its termination rule is off (with
+    # faster renders the tiny run's rule fired after ~120 s, before a slow client was
+    # done), and the test stops it with Ctrl-C once the client is done, as a user would.
+    profile = yaml.safe_load((REPO / "launch_scripts" / "profiles" / "tiny.yaml").read_text())
+    profile.setdefault("planner", {}).setdefault("information", {})["patience"] = 1_000_000
+    profile_path = out.parent / "tiny_no_rule.yaml"
+    profile_path.write_text(yaml.safe_dump(profile))
     with open(log, "wb") as fh:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "launch_scripts.explore", "--profile", "tiny", "--scene",
-             "0", "--out", str(out), "--no-eval", "--foxglove", str(port),
+            [sys.executable, "-m", "launch_scripts.explore", "--profile", str(profile_path),
+             "--scene", "0", "--out", str(out), "--no-eval", "--foxglove", str(port),
              "--max-iterations", "1000", "--max-wall", "400"],
             cwd=REPO, env=env, stdout=fh, stderr=subprocess.STDOUT,
         )
