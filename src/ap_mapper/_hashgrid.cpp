@@ -309,6 +309,36 @@ int64_t sparse_adam(at::Tensor param, at::Tensor grad, at::Tensor exp_avg, at::T
   return count;
 }
 
+// Flat voxel index and inside flag of the n points o + d * t[j] of one ray, in
+// VoxelIndexer.flat_index's float32 operations and order (p = o + d * t; floor((p - lo) *
+// inv); clamped; the flat index (g0 * sy + g1) * sz + g2 in float32, exact below 2^24
+// cells), axis by axis so the loops vectorise. A non-finite point gets index 0 and counts as
+// outside. `flat`, `fin` and `ins` are scratch of n elements.
+inline void voxel_row(const float* o, const float* d, const float* t, int64_t n,
+                      const float* lo, float invf, const float* hi, float fy, float fz,
+                      float* flat, char* fin, char* ins, int64_t* ix, bool* in) {
+  for (int c = 0; c < 3; ++c) {
+    const float oc = o[c], dc = d[c], lc = lo[c], hc = hi[c];
+#pragma omp simd
+    for (int64_t j = 0; j < n; ++j) {
+      const float step = dc * t[j];
+      const float p = oc + step;
+      float q = std::floor((p - lc) * invf);
+      const bool f = std::isfinite(q);
+      const bool inside = (q >= 0.0f) && (q < hc);
+      q = q < 0.0f ? 0.0f : q;
+      q = q > hc - 1.0f ? hc - 1.0f : q;
+      flat[j] = c == 0 ? q : (c == 1 ? flat[j] * fy + q : flat[j] * fz + q);
+      fin[j] = c == 0 ? f : (fin[j] && f);
+      ins[j] = c == 0 ? inside : (ins[j] && inside);
+    }
+  }
+  for (int64_t j = 0; j < n; ++j) {
+    ix[j] = fin[j] ? static_cast<int64_t>(flat[j]) : 0;
+    in[j] = fin[j] && ins[j];
+  }
+}
+
 // Flat voxel index of the points o + d * t along rays (VoxelIndexer.ray_index): (R, K) int64
 // indices clamped into the grid and whether each point lies inside. The torch path builds the
 // (R, K, 3) points and runs ten element-wise passes over them; this is one pass with the same
@@ -339,27 +369,11 @@ std::tuple<at::Tensor, at::Tensor> ray_index(const at::Tensor& o, const at::Tens
   const float hi[3] = {static_cast<float>(sx), static_cast<float>(sy), static_cast<float>(sz)};
   const float fy = static_cast<float>(sy), fz = static_cast<float>(sz);
   at::parallel_for(0, r, 64, [&](int64_t begin, int64_t end) {
+    std::vector<float> flat(k);
+    std::vector<char> fin(k), ins(k);
     for (int64_t i = begin; i < end; ++i) {
-      const float* oi = po + 3 * i;
-      const float* di = pd + 3 * i;
-      for (int64_t j = 0; j < k; ++j) {
-        const float tv = pt[i * k + j];
-        float g[3];
-        bool in = true, finite = true;
-        for (int c = 0; c < 3; ++c) {
-          const float step = di[c] * tv;
-          const float p = oi[c] + step;
-          float q = std::floor((p - plo[c]) * invf);
-          finite = finite && std::isfinite(q);
-          in = in && (q >= 0.0f) && (q < hi[c]);
-          q = q < 0.0f ? 0.0f : q;
-          q = q > hi[c] - 1.0f ? hi[c] - 1.0f : q;
-          g[c] = q;
-        }
-        const float flat = (g[0] * fy + g[1]) * fz + g[2];
-        pi[i * k + j] = finite ? static_cast<int64_t>(flat) : 0;
-        pin[i * k + j] = finite && in;
-      }
+      voxel_row(po + 3 * i, pd + 3 * i, pt + i * k, k, plo, invf, hi, fy, fz, flat.data(),
+                fin.data(), ins.data(), pi + i * k, pin + i * k);
     }
   });
   return {idx, inside};
@@ -621,40 +635,20 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> march_sample(
     std::vector<int64_t> ix(m + 1);
     std::vector<char> in(m + 1), unknown(m), exc(m);
     std::vector<float> edge(m + 1), tend(m + 1), flat(m + 1), seg_len(m), cum(m), act(m);
-    std::vector<char> fin_all(m + 1), in_all(m + 1);
+    std::vector<char> fin(m + 1), ins(m + 1);
     for (int64_t i = begin; i < end; ++i) {
       const float* oi = po + 3 * i;
       const float* di = pd + 3 * i;
       const float a = pt0[i], b = pt1[i];
-      // End points of the segments and their voxels, axis by axis (vectorisable loops).
+      // End points of the segments (clipped to t1: torch.minimum(edges, t1)), their voxels
 #pragma omp simd
       for (int64_t j = 0; j <= m; ++j) {
         const float e = a + static_cast<float>(j) * cs;
         edge[j] = e;
-        tend[j] = e < b ? e : b;  // torch.minimum(edges, t1)
-        flat[j] = 0.0f;
+        tend[j] = e < b ? e : b;
       }
-      for (int c = 0; c < 3; ++c) {
-        const float oc = oi[c], dc = di[c], lc = plo[c], hc = hi[c];
-#pragma omp simd
-        for (int64_t j = 0; j <= m; ++j) {
-          const float step = dc * tend[j];
-          const float p = oc + step;
-          float q = std::floor((p - lc) * invf);
-          const bool fin = std::isfinite(q);
-          const bool inside = (q >= 0.0f) && (q < hc);
-          q = q < 0.0f ? 0.0f : q;
-          q = q > hc - 1.0f ? hc - 1.0f : q;
-          // flat = (g0 * sy + g1) * sz + g2, accumulated in that order
-          flat[j] = c == 0 ? q : (c == 1 ? flat[j] * fy + q : flat[j] * fz + q);
-          fin_all[j] = c == 0 ? fin : (fin_all[j] && fin);
-          in_all[j] = c == 0 ? inside : (in_all[j] && inside);
-        }
-      }
-      for (int64_t j = 0; j <= m; ++j) {
-        ix[j] = fin_all[j] ? static_cast<int64_t>(flat[j]) : 0;
-        in[j] = fin_all[j] && in_all[j];
-      }
+      voxel_row(oi, di, tend.data(), m + 1, plo, invf, hi, fy, fz, flat.data(), fin.data(),
+                ins.data(), ix.data(), reinterpret_cast<bool*>(in.data()));
       float w = inf;
       for (int64_t j = 0; j < m; ++j) {
         const float next = edge[j + 1] < b ? edge[j + 1] : b;
