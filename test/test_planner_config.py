@@ -23,6 +23,7 @@ _SPECIAL = {
     "planner": "frontier",
     "yaw.direction": -1,
     "information.aggregate": "sum",
+    "information.choice": "rate",
     "sampling.goal_sampling": "uniform",
     "minsnap.method": "osqp",
     "minsnap.eps": (1e-3, 1e-5),

@@ -338,6 +338,57 @@ def test_distance_cost_ignores_a_floor_of_disagreement_a_discount_does_not():
     assert chosen_disc[0] == far and chosen_disc[1] != far
 
 
+def test_rate_choice_trades_gain_over_the_floor_against_flight_time():
+    # Every view carries the same floor of disagreement; the longest candidate adds a little
+    # more over it than the others' 0.2 nats. By the information alone the long one wins; by
+    # information gained per second of flight the quickest of the others does, unless the
+    # long one's gain is worth its extra seconds.
+    start = np.array([-2.0, 0.0, 1.5])
+    cfg = PlannerConfig(
+        seed=2,
+        sampling=SamplingConfig(n_candidates=6, n_views=5),
+        information=InformationConfig(reference_views=5, distance_discount=0.0,
+                                      distance_cost=0.0, choice="rate"),
+    )
+    planner = PIPlanner(cfg)
+    proposal = planner.propose(_room(), start, 0.0)
+    n = len(proposal.candidates)
+    durations = np.array([c.trajectory.duration for c in proposal.candidates])
+    far = int(np.argmax(durations))
+    others = np.delete(np.arange(n), far)
+    quick = int(others[np.argmin(durations[others])])
+    floor = 0.7
+
+    def ents(gains):
+        info = np.repeat(((floor + np.asarray(gains)) / 7.0)[:, None, None], 5, 1)
+        info = np.broadcast_to(info, (n, 5, 4)).reshape(n * 5, 4)
+        return ViewEntropies(1.0 + info, np.ones((n * 5, 4)))
+
+    reference = ViewEntropies(np.full((5, 4), 1.0 + floor / 7.0), np.ones((5, 4)))
+    ratio = durations[far] / durations[quick]
+    assert ratio > 1.02
+    gains = np.full(n, 0.2)
+    gains[far] = 0.2 * (1.0 + 0.5 * (ratio - 1.0))  # more information, less per second
+    rec = planner.choose(proposal, ents(gains), reference)
+    assert planner.floor == pytest.approx(floor)
+    assert rec.chosen == quick
+    np.testing.assert_allclose(rec.totals, gains / durations, rtol=1e-9)
+    assert rec.best_pi == pytest.approx(floor + gains[far])  # termination: the information
+    gains[far] = 0.2 * (1.0 + 1.5 * (ratio - 1.0))  # now worth its seconds
+    assert planner.choose(proposal, ents(gains), reference).chosen == far
+    # Nothing above the floor: chosen as by the cost rule (here information alone).
+    flat = np.full(n, -0.1)
+    flat[far] = -0.05
+    rec = planner.choose(proposal, ents(flat), reference)
+    assert rec.chosen == far
+    np.testing.assert_allclose(rec.totals, floor + flat, rtol=1e-9)
+
+
+def test_rate_choice_is_validated():
+    with pytest.raises(PlannerError, match="choice"):
+        InformationConfig(choice="ratio")
+
+
 def test_spread_boundary_goals_reach_every_stretch_of_unknown_space():
     # A long unknown band along the east (x > 1 m) and a small unknown pocket at the west
     # wall (a doorway's worth): random boundary goals mostly land along the band, spread ones

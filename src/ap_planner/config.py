@@ -319,6 +319,14 @@ class InformationConfig:
     distance_cost * path length`` (after ``distance_discount``). The argmax of a difference
     is unchanged by a constant floor of disagreement, so only the information a candidate
     adds is traded against its metres (0: information alone, as the paper)."""
+    choice: str = "cost"
+    """How the information is traded against the flight: ``cost`` (``distance_discount`` and
+    ``distance_cost`` above) or ``rate``: the information gained per second of flight,
+    ``(information - floor) / duration``, where the floor is the median weighted information
+    of the already-flown reference views (the members' disagreement on seen space) and the
+    duration is the candidate trajectory's, its goal spin included. A round whose candidates
+    all score at or below the floor (or that scored no reference view yet, floor 0) is chosen
+    as by ``cost``."""
 
     def __post_init__(self) -> None:
         if int(self.reference_views) != self.reference_views or self.reference_views < 0:
@@ -339,6 +347,10 @@ class InformationConfig:
             raise PlannerError(
                 f"InformationConfig.threshold_relative must lie in [0, 1), got "
                 f"{self.threshold_relative!r}"
+            )
+        if self.choice not in ("cost", "rate"):
+            raise PlannerError(
+                f"InformationConfig.choice must be 'cost' or 'rate', got {self.choice!r}"
             )
         if self.aggregate not in ("mean", "sum", "excess"):
             raise PlannerError(

@@ -709,8 +709,15 @@ class PIPlanner:
     ) -> tuple[npt.NDArray[np.float64], int]:
         """(N,) ``information * exp(-distance_discount * L) - distance_cost * L``, argmax.
 
-        L is each candidate's path length, m.
+        L is each candidate's path length, m. With ``choice: rate`` and some candidate above
+        the floor: ``(information - floor) / duration`` (nats per second of flight) instead.
         """
+        if self.information.choice == "rate" and 0.0 < self.floor < float(np.max(total)):
+            durations = np.array(
+                [max(c.trajectory.duration, 1e-3) for c in proposal.candidates[: len(total)]]
+            )
+            rate = (total - self.floor) / durations
+            return rate, int(np.argmax(rate))
         lam, cost = self.information.distance_discount, self.information.distance_cost
         if lam > 0 or cost > 0:
             lengths = np.array([c.length for c in proposal.candidates[: len(total)]])
