@@ -371,7 +371,7 @@ def test_rate_choice_trades_gain_over_the_floor_against_flight_time():
     gains[far] = 0.2 * (1.0 + 0.5 * (ratio - 1.0))  # more information, less per second
     rec = planner.choose(proposal, ents(gains), reference)
     assert planner.floor == pytest.approx(floor)
-    assert rec.chosen == quick
+    assert rec.chosen == quick and rec.per_second
     np.testing.assert_allclose(rec.totals, gains / durations, rtol=1e-9)
     assert rec.best_pi == pytest.approx(floor + gains[far])  # termination: the information
     gains[far] = 0.2 * (1.0 + 1.5 * (ratio - 1.0))  # now worth its seconds
@@ -380,7 +380,7 @@ def test_rate_choice_trades_gain_over_the_floor_against_flight_time():
     flat = np.full(n, -0.1)
     flat[far] = -0.05
     rec = planner.choose(proposal, ents(flat), reference)
-    assert rec.chosen == far
+    assert rec.chosen == far and not rec.per_second
     np.testing.assert_allclose(rec.totals, floor + flat, rtol=1e-9)
 
 

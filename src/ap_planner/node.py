@@ -535,6 +535,7 @@ class PlannerNode(Node):
             self.get_logger().info(
                 f"iteration {rec.iteration}: trajectory {tid} ({rec.trajectory.duration:.1f} s) "
                 f"to {np.round(cand.goal, 2).tolist()}, score {rec.totals[rec.chosen]:.4g}"
+                f"{' nats/s above the floor' if rec.per_second else ''}"
             )
 
     def _send(self, trajectory: Trajectory, waypoints: np.ndarray) -> int | None:

@@ -286,9 +286,10 @@ class IterationRecord:
     """(N, 4) aggregated predictive information per modality (rgb, depth, semantic,
     occupancy), nats; nan where not scored (baselines, unscored fallback candidates)."""
     totals: npt.NDArray[np.float64]
-    """(N,) the planner's score per candidate (pi: weighted information, discounted by the
-    path length when ``distance_discount`` > 0; frontier: minus the path length; frequency:
-    the goal's probability); nan where not scored."""
+    """(N,) the planner's score per candidate (pi: weighted information less its distance
+    cost, or with ``per_second`` the information above the floor per second of flight;
+    frontier: minus the path length; frequency: the goal's probability); nan where not
+    scored."""
     chosen: int
     """Index of the chosen candidate (pi: the highest ``totals``)."""
     best_pi: float
@@ -312,6 +313,8 @@ class IterationRecord:
     :data:`ap_planner.progress.STOP_REASONS`); empty while exploring."""
     no_progress: int = 0
     """Iterations in a row without progress, this one included."""
+    per_second: bool = False
+    """``totals`` are nats per second of flight (``information.choice: rate``), not nats."""
     reference_scores: npt.NDArray[np.float64] = field(
         default_factory=lambda: np.full(len(MODALITIES), np.nan)
     )
@@ -681,7 +684,7 @@ class PIPlanner:
             entropies, len(proposal.candidates), self.information, self.floor
         )
         best = float(scores.total[scores.best])
-        totals, chosen = self._discounted(proposal, scores.total)
+        totals, chosen, per_second = self._discounted(proposal, scores.total)
         ref, ref_mod = math.nan, np.full(len(MODALITIES), np.nan)
         if reference is not None and len(reference.marginal) > 0:
             ref, ref_mod = self.reference_score(reference)
@@ -702,27 +705,29 @@ class PIPlanner:
             terminated=terminated,
             reference_pi=ref,
             reference_scores=ref_mod,
+            per_second=per_second,
         )
 
     def _discounted(
         self, proposal: CandidateSet, total: npt.NDArray[np.float64]
-    ) -> tuple[npt.NDArray[np.float64], int]:
+    ) -> tuple[npt.NDArray[np.float64], int, bool]:
         """(N,) ``information * exp(-distance_discount * L) - distance_cost * L``, argmax.
 
         L is each candidate's path length, m. With ``choice: rate`` and some candidate above
-        the floor: ``(information - floor) / duration`` (nats per second of flight) instead.
+        the floor: ``(information - floor) / duration`` (nats per second of flight) instead;
+        the flag says which.
         """
         if self.information.choice == "rate" and 0.0 < self.floor < float(np.max(total)):
             durations = np.array(
                 [max(c.trajectory.duration, 1e-3) for c in proposal.candidates[: len(total)]]
             )
             rate = (total - self.floor) / durations
-            return rate, int(np.argmax(rate))
+            return rate, int(np.argmax(rate)), True
         lam, cost = self.information.distance_discount, self.information.distance_cost
         if lam > 0 or cost > 0:
             lengths = np.array([c.length for c in proposal.candidates[: len(total)]])
             total = total * np.exp(-lam * lengths) - cost * lengths
-        return total, int(np.argmax(total))
+        return total, int(np.argmax(total)), False
 
     def fallback(
         self, proposal: CandidateSet, partial: Sequence[ViewEntropies], reason: str
@@ -744,11 +749,11 @@ class PIPlanner:
             )
             sc = score_candidates(ent, k, self.information, self.floor)
             per_mod[:k] = sc.per_modality
-            totals[:k], chosen = self._discounted(proposal, sc.total)
+            totals[:k], chosen, per_second = self._discounted(proposal, sc.total)
             best = float(sc.total[sc.best])
             why = f"{reason}; chose the best of {k} scored candidate(s)"
         else:
-            chosen = int(self.rng.integers(n))
+            chosen, per_second = int(self.rng.integers(n)), False
             best = float("nan")
             why = f"{reason}; chose a random candidate"
         return self._record(
@@ -760,6 +765,7 @@ class PIPlanner:
             why,
             fallback=True,
             terminated=self.termination.terminated,
+            per_second=per_second,
         )
 
     def plan(
@@ -791,7 +797,7 @@ class PIPlanner:
 
     def _record(
         self, proposal, per_mod, totals, chosen, best, warning, *, fallback, terminated,
-        reference_pi=math.nan, reference_scores=None,
+        reference_pi=math.nan, reference_scores=None, per_second=False,
     ) -> IterationRecord:
         self.iteration += 1
         if not proposal.spin_only:
@@ -819,6 +825,7 @@ class PIPlanner:
                               else np.asarray(reference_scores, dtype=np.float64)),
             stop_reason=stop,
             no_progress=self.guard.idle,
+            per_second=per_second,
         )
         self.history.append(rec)
         return rec
