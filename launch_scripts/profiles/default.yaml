@@ -38,7 +38,7 @@ planner:
     spin_views: 4
     min_goal_distance: 1.0
     # Half the goals near unknown space, all away from earlier goals; the choice is by
-    # information minus 0.02 nats per metre of path (docs/design-notes.md).
+    # information above the flown views per second of flight (information.choice below).
     goal_sampling: mixed
   timing:
     cruise_speed: 0.5
@@ -65,6 +65,11 @@ planner:
     window: 10
     reference_views: 80  # 10 flown groups of n_views, compared best against best
     distance_discount: 0.0
+    # The choice: information above the flown views' median per second of flight (`rate`;
+    # the cost below serves rounds with nothing above it). Over 12 runs (3 families x seeds
+    # 4-7, docs/benchmarks.md "Session 15") AUC½ 0.749 against 0.705 for 0.02 nats/m alone,
+    # the ring 0.756 against 0.629, the other scenes level.
+    choice: rate
     distance_cost: 0.02
 run:
   final_train_steps: 300

@@ -44,6 +44,8 @@ planner:
     deceleration: 2.0
     yaw_rate: 2.0
     yaw_acceleration: 2.0
+  information:
+    choice: rate  # the default profile's choice
 run:
   final_train_steps: 20
   max_wall_s: 180.0
