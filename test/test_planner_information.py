@@ -384,6 +384,34 @@ def test_rate_choice_trades_gain_over_the_floor_against_flight_time():
     np.testing.assert_allclose(rec.totals, floor + flat, rtol=1e-9)
 
 
+def test_rate_choice_takes_the_floor_in_the_aggregations_terms():
+    # The same views scored with ``sum`` (M views' worth of floor) and ``excess`` (the floor
+    # already off every view) give the same choice and rates proportional to ``mean``'s.
+    start = np.array([-2.0, 0.0, 1.5])
+    n_views, floor = 5, 0.7
+    cfgs = {
+        agg: PlannerConfig(
+            seed=2,
+            sampling=SamplingConfig(n_candidates=6, n_views=n_views),
+            information=InformationConfig(reference_views=5, distance_cost=0.0, choice="rate",
+                                          aggregate=agg),
+        )
+        for agg in ("mean", "sum", "excess")
+    }
+    proposal = PIPlanner(cfgs["mean"]).propose(_room(), start, 0.0)
+    n = len(proposal.candidates)
+    gains = np.linspace(0.05, 0.4, n)[::-1]
+    info = np.repeat(((floor + gains) / 7.0)[:, None, None], n_views, 1)
+    ents = ViewEntropies(1.0 + np.broadcast_to(info, (n, n_views, 4)).reshape(-1, 4),
+                         np.ones((n * n_views, 4)))
+    reference = ViewEntropies(np.full((5, 4), 1.0 + floor / 7.0), np.ones((5, 4)))
+    recs = {agg: PIPlanner(cfg).choose(proposal, ents, reference) for agg, cfg in cfgs.items()}
+    assert all(r.per_second for r in recs.values())
+    assert len({r.chosen for r in recs.values()}) == 1
+    np.testing.assert_allclose(recs["sum"].totals, n_views * recs["mean"].totals, rtol=1e-9)
+    np.testing.assert_allclose(recs["excess"].totals, recs["mean"].totals, rtol=1e-9)
+
+
 def test_rate_choice_is_validated():
     with pytest.raises(PlannerError, match="choice"):
         InformationConfig(choice="ratio")

@@ -324,7 +324,8 @@ class InformationConfig:
     ``distance_cost`` above) or ``rate``: the information gained per second of flight,
     ``(information - floor) / duration``, where the floor is the median weighted information
     of the already-flown reference views (the members' disagreement on seen space) and the
-    duration is the candidate trajectory's, its goal spin included. A round whose candidates
+    duration is the candidate trajectory's, its goal spin included (with ``sum`` the floor of
+    all M views; ``excess`` has taken it off already). A round whose candidates
     all score at or below the floor (or that scored no reference view yet, floor 0) is chosen
     as by ``cost``."""
 

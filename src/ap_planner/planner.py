@@ -717,12 +717,18 @@ class PIPlanner:
         the floor: ``(information - floor) / duration`` (nats per second of flight) instead;
         the flag says which.
         """
-        if self.information.choice == "rate" and 0.0 < self.floor < float(np.max(total)):
-            durations = np.array(
-                [max(c.trajectory.duration, 1e-3) for c in proposal.candidates[: len(total)]]
-            )
-            rate = (total - self.floor) / durations
-            return rate, int(np.argmax(rate)), True
+        if self.information.choice == "rate" and self.floor > 0.0:
+            # The gain above the floor in the aggregation's own terms: ``excess`` has taken
+            # the floor off every view already, ``sum`` adds M views' worth of it.
+            agg = self.information.aggregate
+            floor = 0.0 if agg == "excess" else self.floor * (
+                self.sampling.n_views if agg == "sum" else 1.0)
+            gain = total - floor
+            if float(np.max(gain)) > 0.0:
+                durations = np.array([max(c.trajectory.duration, 1e-3)
+                                      for c in proposal.candidates[: len(total)]])
+                rate = gain / durations
+                return rate, int(np.argmax(rate)), True
         lam, cost = self.information.distance_discount, self.information.distance_cost
         if lam > 0 or cost > 0:
             lengths = np.array([c.length for c in proposal.candidates[: len(total)]])
