@@ -415,6 +415,9 @@ def test_rate_choice_takes_the_floor_in_the_aggregations_terms():
 def test_rate_choice_is_validated():
     with pytest.raises(PlannerError, match="choice"):
         InformationConfig(choice="ratio")
+    # Without reference views there is no floor, and the rule would quietly be the cost.
+    with pytest.raises(PlannerError, match="reference_views > 0"):
+        InformationConfig(choice="rate", reference_views=0)
 
 
 def test_spread_boundary_goals_reach_every_stretch_of_unknown_space():

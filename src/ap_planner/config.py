@@ -327,7 +327,7 @@ class InformationConfig:
     duration is the candidate trajectory's, its goal spin included (with ``sum`` the floor of
     all M views; ``excess`` has taken it off already). A round whose candidates
     all score at or below the floor (or that scored no reference view yet, floor 0) is chosen
-    as by ``cost``."""
+    as by ``cost``. Needs ``reference_views`` > 0."""
 
     def __post_init__(self) -> None:
         if int(self.reference_views) != self.reference_views or self.reference_views < 0:
@@ -352,6 +352,11 @@ class InformationConfig:
         if self.choice not in ("cost", "rate"):
             raise PlannerError(
                 f"InformationConfig.choice must be 'cost' or 'rate', got {self.choice!r}"
+            )
+        if self.choice == "rate" and self.reference_views == 0:
+            raise PlannerError(
+                "InformationConfig.choice 'rate' needs reference_views > 0: its floor is the "
+                "median information of the already-flown reference views"
             )
         if self.aggregate not in ("mean", "sum", "excess"):
             raise PlannerError(
